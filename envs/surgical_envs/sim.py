@@ -1,0 +1,104 @@
+"""One PyBullet physics world per environment instance.
+
+SurRoL runs every task in PyBullet's implicit default client, so two environments in one process share a world.
+Here every :class:`Simulation` owns its own client: a train env and an eval env in the same process are isolated,
+and :meth:`Simulation.close` releases the world.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pybullet as pb
+
+#: PyBullet's default physics step (SurRoL never changes it).
+TIME_STEP = 1.0 / 240.0
+
+
+class Simulation:
+    """A PyBullet world with its own client id.
+
+    Calls go through :meth:`call` or the bound helpers below, which pass ``physicsClientId`` explicitly: cheaper than
+    ``pybullet_utils.bullet_client``, which builds a ``functools.partial`` on every attribute access.
+
+    :param gui: open a GUI window (``render_mode="human"``) instead of a headless DIRECT server
+    """
+
+    def __init__(self, gui: bool = False):
+        self.client = pb.connect(pb.GUI if gui else pb.DIRECT)
+        if self.client < 0:
+            raise RuntimeError("PyBullet could not start a physics server" + (" with a GUI (is a display available?)" if gui else ""))
+        self.gui = gui
+        self._kw = {"physicsClientId": self.client}
+        pb.setTimeStep(TIME_STEP, **self._kw)
+        pb.setGravity(0, 0, -9.81, **self._kw)
+        if gui:
+            pb.configureDebugVisualizer(pb.COV_ENABLE_GUI, 0, **self._kw)
+
+    @property
+    def connected(self) -> bool:
+        return self.client >= 0 and pb.isConnected(physicsClientId=self.client)
+
+    def call(self, fn: Any, *args: Any, **kwargs: Any) -> Any:
+        """Call a ``pybullet`` function on this world."""
+        return fn(*args, **kwargs, physicsClientId=self.client)
+
+    def step(self, n: int) -> None:
+        """Advance the physics by ``n`` steps of :data:`TIME_STEP`."""
+        for _ in range(n):
+            pb.stepSimulation(physicsClientId=self.client)
+
+    def base_pose(self, body: int) -> tuple[np.ndarray, np.ndarray]:
+        """World position and quaternion (x, y, z, w) of a body's base (its centre of mass, as in SurRoL)."""
+        pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=self.client)
+        return np.asarray(pos), np.asarray(orn)
+
+    def link_pose(self, body: int, link: int) -> tuple[np.ndarray, np.ndarray]:
+        """World position and quaternion of a link frame (``link = -1`` is the base)."""
+        if link == -1:
+            return self.base_pose(body)
+        state = pb.getLinkState(body, link, computeForwardKinematics=True, physicsClientId=self.client)
+        return np.asarray(state[4]), np.asarray(state[5])
+
+    def contact(self, body_a: int, link_a: int, body_b: int) -> bool:
+        """Whether ``link_a`` of ``body_a`` touches any part of ``body_b`` (contacts of the last physics step)."""
+        return len(pb.getContactPoints(body_a, body_b, linkIndexA=link_a, physicsClientId=self.client)) > 0
+
+    def render(
+        self,
+        width: int,
+        height: int,
+        view: list[float] | tuple[float, ...],
+        projection: list[float] | tuple[float, ...],
+        segmentation: bool = False,
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """Render with the CPU TinyRenderer (no display, EGL or GPU needed).
+
+        :return: RGB image ``(height, width, 3)`` uint8 and, if asked, the segmentation mask ``(height, width)`` of body ids
+        """
+        flags = 0 if segmentation else pb.ER_NO_SEGMENTATION_MASK
+        _, _, rgba, _, seg = pb.getCameraImage(
+            width,
+            height,
+            viewMatrix=view,
+            projectionMatrix=projection,
+            renderer=pb.ER_TINY_RENDERER,
+            flags=flags,
+            physicsClientId=self.client,
+        )
+        rgb = np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[..., :3]
+        mask = np.asarray(seg, dtype=np.int32).reshape(height, width) if segmentation else None
+        return rgb, mask
+
+    def close(self) -> None:
+        if self.client >= 0:
+            if pb.isConnected(physicsClientId=self.client):
+                pb.disconnect(physicsClientId=self.client)
+            self.client = -1
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:  # interpreter shutdown: pybullet may already be gone
+            pass
