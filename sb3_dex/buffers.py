@@ -1,0 +1,343 @@
+"""Replay buffers that also hold expert demonstrations.
+
+:class:`DemoHerReplayBuffer` (goal envs) and :class:`DemoReplayBuffer` (plain observation spaces) are drop-in
+SB3 buffers with a second, separate *demonstration store* (a buffer of the same kind, one env column):
+
+* ``sample()`` returns the agent batch. By default (``demo_in_replay=True``) the demonstrations also count as
+  replay data, as in the DEX reference, whose replay buffer starts pre-filled with the demos: each batch element
+  is drawn uniformly from agent and demo transitions together (and demos are never evicted). With
+  ``demo_in_replay=False`` it is exactly the parent class's ``sample()``.
+* ``sample_demos()`` draws a demo batch (HER-relabelled like agent data in the HER buffer) together with the
+  *next* demo actions, for the critic-target guidance. Only transitions with a successor in their episode are
+  drawn (the reference's ``her_seq`` sampler).
+
+Observations are stored raw and normalised at sample time exactly like agent data (VecNormalize, if any).
+The store is pickled with the buffer, so ``save_replay_buffer``/``load_replay_buffer`` keep the demos.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.type_aliases import DictReplayBufferSamples, ReplayBufferSamples, TensorDict
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize
+from stable_baselines3.her.goal_selection_strategy import GoalSelectionStrategy
+from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
+
+from sb3_dex.demos import Demonstrations
+
+
+class DemoSamples(NamedTuple):
+    """A demo batch: the fields of SB3's replay samples plus ``next_actions`` (``a_{t+1}`` of the same episode)."""
+
+    observations: TensorDict | th.Tensor
+    actions: th.Tensor
+    next_observations: TensorDict | th.Tensor
+    dones: th.Tensor
+    rewards: th.Tensor
+    next_actions: th.Tensor
+    discounts: th.Tensor | None = None
+
+
+Samples = ReplayBufferSamples | DictReplayBufferSamples
+
+
+def concat_samples(first: Samples, second: Samples) -> Samples:
+    """Concatenate two SB3 sample batches of the same type along the batch axis."""
+    fields = {}
+    for name, a in first._asdict().items():
+        b = getattr(second, name)
+        if a is None or b is None:
+            fields[name] = None
+        elif isinstance(a, dict):
+            fields[name] = {key: th.cat((a[key], b[key])) for key in a}
+        else:
+            fields[name] = th.cat((a, b))
+    return type(first)(**fields)
+
+
+class _DemoStoreMixin:
+    """The demonstration store shared by both buffers; ``_make_store`` and ``_sample_store`` differ per kind."""
+
+    demo_store: ReplayBuffer | None
+    demo_in_replay: bool
+    _demo_next_index: np.ndarray
+    _device: th.device
+    observation_space: spaces.Space
+    action_space: spaces.Space
+
+    @property
+    def device(self) -> th.device:
+        return self._device
+
+    @device.setter
+    def device(self, value: th.device | str) -> None:
+        # `load_replay_buffer` resets the outer buffer's device only: keep the store on the same one
+        self._device = th.device(value)
+        store = self.__dict__.get("demo_store")
+        if store is not None:
+            store.device = self._device
+
+    @property
+    def n_demo_transitions(self) -> int:
+        return 0 if self.demo_store is None else self.demo_store.size()
+
+    def add_demonstrations(
+        self, demos: Demonstrations, scale_action: Callable[[np.ndarray], np.ndarray] | None = None
+    ) -> None:
+        """Replace the demonstration store with ``demos``.
+
+        :param demos: the episodes (their observation layout must match the buffer's space)
+        :param scale_action: maps env-unit actions to the [-1, 1] actions stored in buffers (``policy.scale_action``)
+        """
+        store = self._make_store(demos.n_transitions)
+        next_index = np.full(demos.n_transitions, -1, dtype=np.int64)
+        pos = 0
+        for episode in demos:
+            actions = episode.actions if scale_action is None else scale_action(episode.actions)
+            for t in range(len(episode)):
+                last = t == len(episode) - 1
+                # a demo that was cut by a time limit bootstraps like an infinite-horizon episode
+                infos = [{"TimeLimit.truncated": bool(last and not episode.terminations[t])}]
+                store.add(  # type: ignore[call-arg]
+                    _row(episode.observations, t),
+                    _row(episode.observations, t + 1),
+                    actions[t][None].astype(np.float32),
+                    np.array([episode.rewards[t]], dtype=np.float32),
+                    np.array([last or episode.terminations[t]]),
+                    infos,
+                )
+                if not last:
+                    next_index[pos] = pos + 1
+                pos += 1
+        self.demo_store = store
+        self._demo_next_index = next_index
+
+    def sample_demos(self, batch_size: int, env: VecNormalize | None = None) -> DemoSamples:
+        """A demo batch with next actions (transitions that have a successor in their episode)."""
+        if self.demo_store is None:
+            raise RuntimeError("the buffer holds no demonstrations: call add_demonstrations() first")
+        candidates = np.flatnonzero(self._demo_next_index >= 0)
+        if len(candidates) == 0:
+            raise RuntimeError("every demonstration episode has a single step: no transition has a next action")
+        index = np.random.choice(candidates, size=batch_size, replace=True)
+        return self._with_next_actions(*self._sample_store(index, env, relabel=True))
+
+    def demo_transitions(self, env: VecNormalize | None = None) -> DemoSamples:
+        """Every demo transition that has a successor, with its original goal and next action (a full kNN support)."""
+        if self.demo_store is None:
+            raise RuntimeError("the buffer holds no demonstrations: call add_demonstrations() first")
+        index = np.flatnonzero(self._demo_next_index >= 0)
+        return self._with_next_actions(*self._sample_store(index, env, relabel=False))
+
+    def _with_next_actions(self, samples: Samples, order: np.ndarray) -> DemoSamples:
+        assert self.demo_store is not None
+        next_actions = self.demo_store.to_torch(self.demo_store.actions[self._demo_next_index[order], 0])
+        return DemoSamples(**samples._asdict(), next_actions=next_actions)
+
+    def _mixed_sample(self, parent_sample: Callable[[int], Samples], batch_size: int, env: VecNormalize | None) -> Samples:
+        """Draw each element uniformly from agent and demo transitions together."""
+        if not self.demo_in_replay or self.demo_store is None:
+            return parent_sample(batch_size)
+        n_agent = self._n_agent_transitions()
+        n_demo = self.n_demo_transitions
+        from_demos = int(np.random.binomial(batch_size, n_demo / (n_demo + n_agent)))
+        if from_demos == 0:
+            return parent_sample(batch_size)
+        demo_part = self.demo_store.sample(from_demos, env=env)  # type: ignore[call-arg]
+        if from_demos == batch_size:
+            return demo_part
+        return concat_samples(parent_sample(batch_size - from_demos), demo_part)
+
+    def _n_agent_transitions(self) -> int:
+        raise NotImplementedError
+
+    def _make_store(self, size: int) -> ReplayBuffer:
+        raise NotImplementedError
+
+    def _sample_store(self, index: np.ndarray, env: VecNormalize | None, relabel: bool) -> tuple[Samples, np.ndarray]:
+        """Samples of the store rows ``index`` (HER-relabelled if ``relabel``) and the row of each sample, in order."""
+        raise NotImplementedError
+
+
+class DemoHerReplayBuffer(_DemoStoreMixin, HerReplayBuffer):
+    """SB3's :class:`HerReplayBuffer` plus a HER-relabelled demonstration store.
+
+    :param buffer_size: max number of agent transitions
+    :param observation_space: goal-dict observation space
+    :param action_space: action space
+    :param env: the training env (HER computes relabelled rewards with its ``compute_reward``)
+    :param device: PyTorch device
+    :param n_envs: number of parallel envs
+    :param optimize_memory_usage: not supported by HER (kept for the signature)
+    :param handle_timeout_termination: treat time-limit truncation as non-terminal
+    :param n_sampled_goal: virtual transitions per real one for agent data (4 ⇒ relabel probability 0.8)
+    :param goal_selection_strategy: ``"future"``, ``"final"`` or ``"episode"`` for agent data
+    :param copy_info_dict: pass stored infos to ``compute_reward``
+    :param demo_n_sampled_goal: as ``n_sampled_goal``, for demo batches (default: the same)
+    :param demo_goal_selection_strategy: as ``goal_selection_strategy``, for demo batches (default: the same)
+    :param demo_in_replay: demos also count as replay data in ``sample()`` (the reference pre-fills its buffer)
+    """
+
+    demo_store: HerReplayBuffer | None
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Dict,
+        action_space: spaces.Space,
+        env: VecEnv,
+        device: th.device | str = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+        n_sampled_goal: int = 4,
+        goal_selection_strategy: GoalSelectionStrategy | str = "future",
+        copy_info_dict: bool = False,
+        demo_n_sampled_goal: int | None = None,
+        demo_goal_selection_strategy: GoalSelectionStrategy | str | None = None,
+        demo_in_replay: bool = True,
+    ):
+        check_goal_space(observation_space)
+        super().__init__(
+            buffer_size,
+            observation_space,
+            action_space,
+            env,
+            device=device,
+            n_envs=n_envs,
+            optimize_memory_usage=optimize_memory_usage,
+            handle_timeout_termination=handle_timeout_termination,
+            n_sampled_goal=n_sampled_goal,
+            goal_selection_strategy=goal_selection_strategy,
+            copy_info_dict=copy_info_dict,
+        )
+        self.demo_n_sampled_goal = n_sampled_goal if demo_n_sampled_goal is None else demo_n_sampled_goal
+        self.demo_goal_selection_strategy = (
+            self.goal_selection_strategy if demo_goal_selection_strategy is None else demo_goal_selection_strategy
+        )
+        self.demo_in_replay = demo_in_replay
+        self.demo_store = None
+        self._demo_next_index = np.zeros(0, dtype=np.int64)
+
+    def set_env(self, env: VecEnv) -> None:
+        super().set_env(env)
+        if self.demo_store is not None:
+            self.demo_store.set_env(env)
+
+    def sample(self, batch_size: int, env: VecNormalize | None = None) -> DictReplayBufferSamples:  # type: ignore[override]
+        return self._mixed_sample(lambda n: HerReplayBuffer.sample(self, n, env), batch_size, env)  # type: ignore[return-value]
+
+    def _n_agent_transitions(self) -> int:
+        return int(np.count_nonzero(self.ep_length > 0))
+
+    def _make_store(self, size: int) -> HerReplayBuffer:
+        return HerReplayBuffer(
+            size,
+            self.observation_space,  # type: ignore[arg-type]
+            self.action_space,
+            env=self.env,  # type: ignore[arg-type]
+            device=self.device,
+            n_envs=1,
+            handle_timeout_termination=self.handle_timeout_termination,
+            n_sampled_goal=self.demo_n_sampled_goal,
+            goal_selection_strategy=self.demo_goal_selection_strategy,
+            copy_info_dict=self.copy_info_dict,
+        )
+
+    def _sample_store(self, index: np.ndarray, env: VecNormalize | None, relabel: bool) -> tuple[Samples, np.ndarray]:
+        store = self.demo_store
+        assert store is not None
+        if not relabel:
+            return store._get_real_samples(index, np.zeros_like(index), env), index
+        n_virtual = int(store.her_ratio * len(index))
+        virtual, real = index[:n_virtual], index[n_virtual:]
+        zeros = np.zeros_like
+        real_data = store._get_real_samples(real, zeros(real), env)
+        virtual_data = store._get_virtual_samples(virtual, zeros(virtual), env)
+        return concat_samples(real_data, virtual_data), np.concatenate((real, virtual))
+
+
+class DemoReplayBuffer(_DemoStoreMixin, ReplayBuffer):
+    """SB3's :class:`ReplayBuffer` plus a demonstration store, for plain (non-goal) observation spaces.
+
+    :param buffer_size: max number of agent transitions
+    :param observation_space: observation space
+    :param action_space: action space
+    :param device: PyTorch device
+    :param n_envs: number of parallel envs
+    :param optimize_memory_usage: SB3's memory-efficient variant
+    :param handle_timeout_termination: treat time-limit truncation as non-terminal
+    :param demo_in_replay: demos also count as replay data in ``sample()``
+    """
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        device: th.device | str = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+        demo_in_replay: bool = True,
+    ):
+        if isinstance(observation_space, spaces.Dict):
+            raise ValueError("DemoReplayBuffer is for array observations; use DemoHerReplayBuffer for goal-dict observations")
+        super().__init__(
+            buffer_size,
+            observation_space,
+            action_space,
+            device=device,
+            n_envs=n_envs,
+            optimize_memory_usage=optimize_memory_usage,
+            handle_timeout_termination=handle_timeout_termination,
+        )
+        self.demo_in_replay = demo_in_replay
+        self.demo_store = None
+        self._demo_next_index = np.zeros(0, dtype=np.int64)
+
+    def sample(self, batch_size: int, env: VecNormalize | None = None) -> ReplayBufferSamples:
+        return self._mixed_sample(lambda n: ReplayBuffer.sample(self, n, env), batch_size, env)  # type: ignore[return-value]
+
+    def _n_agent_transitions(self) -> int:
+        return self.size() * self.n_envs
+
+    def _make_store(self, size: int) -> ReplayBuffer:
+        return ReplayBuffer(
+            size,
+            self.observation_space,
+            self.action_space,
+            device=self.device,
+            n_envs=1,
+            handle_timeout_termination=self.handle_timeout_termination,
+        )
+
+    def _sample_store(self, index: np.ndarray, env: VecNormalize | None, relabel: bool) -> tuple[Samples, np.ndarray]:
+        assert self.demo_store is not None
+        return self.demo_store._get_samples(index, env), index
+
+
+def check_goal_space(observation_space: spaces.Space) -> None:
+    """Raise a clear error unless ``observation_space`` is a goal dict (observation, achieved_goal, desired_goal)."""
+    required = {"observation", "achieved_goal", "desired_goal"}
+    if not isinstance(observation_space, spaces.Dict) or not required <= set(observation_space.spaces):
+        raise ValueError(
+            "a HER buffer needs a goal-conditioned env with Dict observations holding 'observation', 'achieved_goal' and "
+            f"'desired_goal' (and a compute_reward method); this env's observation space is {observation_space}. "
+            "For plain observation spaces use DemoReplayBuffer (DEX picks it automatically when replay_buffer_class=None)."
+        )
+
+
+def _row(observations: np.ndarray | dict[str, np.ndarray], t: int) -> Any:
+    if isinstance(observations, dict):
+        return {key: value[t][None] for key, value in observations.items()}
+    return observations[t][None]
+
+
+__all__ = ["DemoHerReplayBuffer", "DemoReplayBuffer", "DemoSamples", "check_goal_space", "concat_samples"]

@@ -1,0 +1,437 @@
+"""Demonstration episodes in memory and on disk.
+
+File format (``.npz``, version 1): numeric arrays only, so loading never needs pickle.
+
+=====================  ======================  ============================================================
+key                    dtype / shape           meaning
+=====================  ======================  ============================================================
+``meta``               0-d unicode string      JSON record, see below
+``episode_lengths``    int64 ``(N,)``          T_i, the number of actions of episode i
+``obs.<key>``          ``(sum(T_i + 1), ...)`` observations per dict key, episode after episode (T_i + 1 each:
+                                               the reset observation, then one per step); ``obs`` for Box spaces
+``actions``            float32 ``(sum T_i, A)`` actions in env units
+``rewards``            float32 ``(sum T_i,)``   rewards
+``terminations``       bool ``(sum T_i,)``      ``terminated`` flags
+``truncations``        bool ``(sum T_i,)``      ``truncated`` flags
+``successes``          float32 ``(sum T_i,)``   ``info["is_success"]`` per step (only when the env reports it)
+=====================  ======================  ============================================================
+
+The JSON ``meta`` record holds ``format`` ("sb3_dex.demos"), ``version``, ``env_id``, ``observation_space`` and
+``action_space`` descriptions (keys, shapes, dtypes; action bounds), ``n_episodes``, ``produced_by`` (how the
+episodes were made, e.g. the scripted expert and seed) and ``versions`` (package versions).
+
+SurRoL's own demo files (``obs`` and ``info`` stored as object arrays) need pickle, which can run arbitrary code:
+:meth:`Demonstrations.load` reads them only with ``trusted=True``, and :meth:`Demonstrations.save` converts them to
+the safe format above.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import warnings
+import zipfile
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+from sb3_dex.fileio import atomic_save
+
+FORMAT_NAME = "sb3_dex.demos"
+FORMAT_VERSION = 1
+
+Observation = np.ndarray | dict[str, np.ndarray]
+
+
+class DemoError(ValueError):
+    """Demonstrations that cannot be used: malformed, corrupt, empty, or made for another env."""
+
+
+@dataclass
+class Episode:
+    """One demonstration episode.
+
+    :param observations: ``T + 1`` observations (reset observation first): an array, or a dict of arrays for
+        ``Dict`` observation spaces
+    :param actions: ``(T, action_dim)`` actions in env units
+    :param rewards: ``(T,)`` rewards
+    :param terminations: ``(T,)`` ``terminated`` flags (all False if omitted)
+    :param truncations: ``(T,)`` ``truncated`` flags (all False if omitted)
+    :param successes: ``(T,)`` ``info["is_success"]`` per step, if the env reports it
+    """
+
+    observations: Observation
+    actions: np.ndarray
+    rewards: np.ndarray
+    terminations: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    truncations: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    successes: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        self.actions = np.asarray(self.actions, dtype=np.float32)
+        if self.actions.ndim == 1:
+            self.actions = self.actions[:, None]
+        if self.actions.ndim != 2:
+            raise DemoError(f"episode actions must have shape (T, action_dim), got {self.actions.shape}")
+        n_steps = len(self.actions)
+        if n_steps == 0:
+            raise DemoError("an episode must contain at least one action")
+        self.observations = _as_observations(self.observations)
+        self.rewards = _per_step(self.rewards, n_steps, "rewards", np.float32)
+        self.terminations = _per_step(self.terminations, n_steps, "terminations", bool, default=False)
+        self.truncations = _per_step(self.truncations, n_steps, "truncations", bool, default=False)
+        if self.successes is not None:
+            self.successes = _per_step(self.successes, n_steps, "successes", np.float32)
+        for key, obs in _items(self.observations):
+            if len(obs) != n_steps + 1:
+                raise DemoError(
+                    f"episode has {n_steps} actions, so it needs {n_steps + 1} observations, but {_name(key)} has {len(obs)}"
+                )
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+    @property
+    def succeeded(self) -> bool:
+        """Whether the env reported success at any step (SurRoL's rule for keeping a demo)."""
+        return self.successes is not None and bool(np.any(self.successes > 0))
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any]) -> Episode:
+        """Build from a Minari-style dict (``observations``, ``actions``, ``rewards``, ``terminations``, ``truncations``,
+        optional ``infos`` with ``is_success``) or from :class:`Episode` field names."""
+        if "observations" not in data or "actions" not in data:
+            raise DemoError(f"an episode dict needs 'observations' and 'actions', got keys {sorted(data)}")
+        successes = data.get("successes")
+        infos = data.get("infos")
+        if successes is None and infos is not None:
+            successes = _successes_from_infos(infos, len(np.asarray(data["actions"])))
+        rewards = data.get("rewards")
+        if rewards is None:
+            if successes is None:
+                raise DemoError("an episode dict needs 'rewards' (or per-step 'is_success' infos to derive sparse rewards)")
+            rewards = np.asarray(successes, dtype=np.float32) - 1.0
+        return cls(
+            observations=data["observations"],
+            actions=data["actions"],
+            rewards=rewards,
+            terminations=data.get("terminations", np.zeros(0, dtype=bool)),
+            truncations=data.get("truncations", np.zeros(0, dtype=bool)),
+            successes=successes,
+        )
+
+
+class Demonstrations(Sequence[Episode]):
+    """An ordered collection of :class:`Episode` plus a metadata record.
+
+    :param episodes: the episodes (Episode objects or Minari-style dicts)
+    :param metadata: free-form JSON-serialisable record (``env_id``, ``produced_by``, space descriptions, ...)
+    """
+
+    def __init__(self, episodes: Iterable[Episode | Mapping[str, Any]], metadata: dict[str, Any] | None = None):
+        self.episodes = [ep if isinstance(ep, Episode) else Episode.from_mapping(ep) for ep in episodes]
+        if not self.episodes:
+            raise DemoError("no demonstration episodes were given")
+        self.metadata = dict(metadata or {})
+        first = self.episodes[0].observations
+        for i, ep in enumerate(self.episodes):
+            mismatch = _layout_mismatch(first, ep.observations)
+            if mismatch or ep.actions.shape[1:] != self.episodes[0].actions.shape[1:]:
+                raise DemoError(f"episode {i} does not match episode 0: {mismatch or 'action dimension differs'}")
+            _check_finite(ep, i)
+        self.metadata.setdefault("n_episodes", len(self.episodes))
+
+    # ---------------------------------------------------------------------------------------------- sequence
+    def __len__(self) -> int:
+        return len(self.episodes)
+
+    def __getitem__(self, index):  # type: ignore[no-untyped-def,override]
+        if isinstance(index, slice):
+            return Demonstrations(self.episodes[index], {**self.metadata, "n_episodes": len(self.episodes[index])})
+        return self.episodes[index]
+
+    @property
+    def n_transitions(self) -> int:
+        return sum(len(ep) for ep in self.episodes)
+
+    @property
+    def observation_keys(self) -> list[str] | None:
+        """Dict keys of the observations, or None for array observations."""
+        first = self.episodes[0].observations
+        return list(first) if isinstance(first, dict) else None
+
+    @property
+    def action_dim(self) -> int:
+        return int(self.episodes[0].actions.shape[1])
+
+    # --------------------------------------------------------------------------------------------- checking
+    def check_spaces(self, observation_space: spaces.Space, action_space: spaces.Space, tolerance: float = 1e-5) -> None:
+        """Raise :class:`DemoError` naming the first difference between these demos and the env's spaces."""
+        first = self.episodes[0].observations
+        if isinstance(observation_space, spaces.Dict):
+            if not isinstance(first, dict):
+                raise DemoError(f"the env has Dict observations {list(observation_space.spaces)}, the demos have arrays")
+            env_keys, demo_keys = set(observation_space.spaces), set(first)
+            if env_keys != demo_keys:
+                raise DemoError(
+                    f"observation keys differ: env has {sorted(env_keys)}, demos have {sorted(demo_keys)}"
+                    f" (missing {sorted(env_keys - demo_keys)}, extra {sorted(demo_keys - env_keys)})"
+                )
+            for key, subspace in observation_space.spaces.items():
+                _check_shape(f"observation '{key}'", subspace.shape, first[key].shape[1:])
+        else:
+            if isinstance(first, dict):
+                raise DemoError(f"the env has array observations, the demos have Dict observations {list(first)}")
+            _check_shape("observation", observation_space.shape, first.shape[1:])
+        if not isinstance(action_space, spaces.Box):
+            raise DemoError(f"demonstrations need a Box action space, the env has {action_space}")
+        _check_shape("action", action_space.shape, self.episodes[0].actions.shape[1:])
+        low, high = action_space.low - tolerance, action_space.high + tolerance
+        for i, ep in enumerate(self.episodes):
+            outside = np.any((ep.actions < low) | (ep.actions > high), axis=1)
+            if outside.any():
+                t = int(np.argmax(outside))
+                raise DemoError(
+                    f"episode {i} step {t}: action {ep.actions[t]} lies outside the env's action bounds "
+                    f"[{action_space.low}, {action_space.high}]"
+                )
+        recorded = self.metadata.get("action_space")
+        if recorded is not None and "low" in recorded:
+            if not (np.allclose(recorded["low"], action_space.low) and np.allclose(recorded["high"], action_space.high)):
+                raise DemoError(
+                    f"action bounds differ: demos were recorded with [{recorded['low']}, {recorded['high']}], "
+                    f"the env has [{action_space.low.tolist()}, {action_space.high.tolist()}]"
+                )
+
+    # ----------------------------------------------------------------------------------------------- saving
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Write the pickle-free ``.npz`` format, atomically (a crash leaves the old file or the new one)."""
+        arrays: dict[str, np.ndarray] = {
+            "episode_lengths": np.array([len(ep) for ep in self.episodes], dtype=np.int64),
+            "actions": np.concatenate([ep.actions for ep in self.episodes]).astype(np.float32),
+            "rewards": np.concatenate([ep.rewards for ep in self.episodes]).astype(np.float32),
+            "terminations": np.concatenate([ep.terminations for ep in self.episodes]),
+            "truncations": np.concatenate([ep.truncations for ep in self.episodes]),
+        }
+        if all(ep.successes is not None for ep in self.episodes):
+            arrays["successes"] = np.concatenate([ep.successes for ep in self.episodes])  # type: ignore[misc]
+        for key, _ in _items(self.episodes[0].observations):
+            arrays[_npz_obs_key(key)] = np.concatenate([_get(ep.observations, key) for ep in self.episodes])
+        meta = {**self.metadata, "format": FORMAT_NAME, "version": FORMAT_VERSION, "n_episodes": len(self.episodes)}
+        meta.setdefault("observation_keys", self.observation_keys)
+        arrays["meta"] = np.array(json.dumps(meta, sort_keys=True))
+        atomic_save(path, lambda handle: np.savez_compressed(handle, **arrays))  # type: ignore[arg-type]
+
+    # ---------------------------------------------------------------------------------------------- loading
+    @classmethod
+    def load(cls, path: str | os.PathLike[str], trusted: bool = False) -> Demonstrations:
+        """Read a demo file.
+
+        :param path: a file in the format above, or a SurRoL-style ``.npz`` (``obs``/``acs``/``info``)
+        :param trusted: allow pickle, which SurRoL-style files need. Pickle can execute code hidden in the file:
+            only set this for files whose origin you trust (and convert them once with :meth:`save`).
+        """
+        path = os.fspath(path)
+        if not os.path.isfile(path):
+            raise DemoError(f"demo file not found: {path}")
+        try:
+            with np.load(path, allow_pickle=False) as npz:
+                keys = set(npz.files)
+                if "meta" in keys:
+                    return cls._from_npz(npz, path)
+                if {"obs", "acs"} <= keys:
+                    if not trusted:
+                        raise DemoError(
+                            f"{path} is a SurRoL-style demo file: its 'obs'/'info' entries are pickled objects, and "
+                            "unpickling can execute code hidden in the file. If you trust the file, load it with "
+                            "trusted=True (CLI: --trusted) and convert it once: "
+                            "python -m sb3_dex.demos convert --trusted IN.npz OUT.npz"
+                        )
+                else:
+                    raise DemoError(
+                        f"{path} is not a demo file: expected 'meta' (sb3_dex) or 'obs'/'acs' (SurRoL), found {sorted(keys)}"
+                    )
+            warnings.warn(
+                f"Loading {path} with pickle enabled (trusted=True): only do this for files you trust.", stacklevel=2
+            )
+            with np.load(path, allow_pickle=True) as npz:
+                return cls._from_surrol(npz, path)
+        except DemoError:
+            raise
+        except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError, TypeError, IndexError) as exc:
+            raise DemoError(f"cannot read demo file {path}: it is truncated or corrupt ({type(exc).__name__}: {exc})") from exc
+
+    @classmethod
+    def _from_npz(cls, npz: Any, path: str) -> Demonstrations:
+        meta = json.loads(str(npz["meta"]))
+        if meta.get("format") != FORMAT_NAME:
+            raise DemoError(f"{path}: unknown format {meta.get('format')!r}")
+        if int(meta.get("version", -1)) > FORMAT_VERSION:
+            raise DemoError(f"{path}: format version {meta['version']} is newer than this sb3_dex supports ({FORMAT_VERSION})")
+        lengths = npz["episode_lengths"].astype(np.int64)
+        if lengths.ndim != 1 or len(lengths) == 0 or np.any(lengths <= 0):
+            raise DemoError(f"{path}: holds no episodes (episode_lengths={lengths.tolist()})")
+        keys = meta.get("observation_keys")
+        obs_arrays = {key: npz[_npz_obs_key(key)] for key in keys} if keys else {None: npz["obs"]}
+        step_arrays = {name: npz[name] for name in ("actions", "rewards", "terminations", "truncations")}
+        successes = npz["successes"] if "successes" in npz.files else None
+        n_steps, n_obs = int(lengths.sum()), int(lengths.sum() + len(lengths))
+        for name, arr in step_arrays.items():
+            if len(arr) != n_steps:
+                raise DemoError(f"{path}: '{name}' has {len(arr)} rows, the episode lengths add up to {n_steps}")
+        for key, arr in obs_arrays.items():
+            if len(arr) != n_obs:
+                raise DemoError(f"{path}: {_name(key)} has {len(arr)} rows, expected {n_obs}")
+        step_ends, obs_ends = np.cumsum(lengths), np.cumsum(lengths + 1)
+        episodes = []
+        for i, length in enumerate(lengths):
+            s0, o0 = step_ends[i] - length, obs_ends[i] - length - 1
+            obs = {key: arr[o0 : obs_ends[i]] for key, arr in obs_arrays.items()}
+            episodes.append(
+                Episode(
+                    observations=obs[None] if keys is None else obs,  # type: ignore[arg-type]
+                    actions=step_arrays["actions"][s0 : step_ends[i]],
+                    rewards=step_arrays["rewards"][s0 : step_ends[i]],
+                    terminations=step_arrays["terminations"][s0 : step_ends[i]],
+                    truncations=step_arrays["truncations"][s0 : step_ends[i]],
+                    successes=None if successes is None else successes[s0 : step_ends[i]],
+                )
+            )
+        return cls(episodes, meta)
+
+    @classmethod
+    def _from_surrol(cls, npz: Any, path: str) -> Demonstrations:
+        obs, actions = npz["obs"], npz["acs"]
+        infos = npz["info"] if "info" in npz.files else None
+        if len(obs) == 0:
+            raise DemoError(f"{path}: holds no episodes")
+        episodes = []
+        for i in range(len(actions)):
+            steps = list(obs[i])
+            observations: Observation
+            if isinstance(steps[0], dict):
+                observations = {key: np.stack([np.asarray(o[key]) for o in steps]) for key in steps[0]}
+            else:
+                observations = np.stack([np.asarray(o) for o in steps])
+            n = len(actions[i])
+            successes = _successes_from_infos(infos[i], n) if infos is not None else None
+            rewards = successes - 1.0 if successes is not None else np.zeros(n, dtype=np.float32)
+            truncations = np.zeros(n, dtype=bool)
+            truncations[-1] = True
+            episodes.append(Episode(observations, actions[i], rewards, truncations=truncations, successes=successes))
+        name = os.path.basename(path)
+        env_id = name[len("data_") :].split("_random_")[0] + "-v0" if name.startswith("data_") else None
+        return cls(episodes, {"env_id": env_id, "produced_by": {"source": "SurRoL demo file", "file": name}})
+
+    def describe(self) -> str:
+        """A short human-readable summary."""
+        lengths = [len(ep) for ep in self.episodes]
+        keys = self.observation_keys
+        shapes = {k: list(_get(self.episodes[0].observations, k).shape[1:]) for k in keys} if keys else None
+        success = [ep.succeeded for ep in self.episodes if ep.successes is not None]
+        parts = [
+            f"{len(self.episodes)} episodes, {self.n_transitions} transitions (T {min(lengths)}..{max(lengths)})",
+            f"env {self.metadata.get('env_id')}",
+            f"observations {shapes if keys else list(np.asarray(self.episodes[0].observations).shape[1:])}",
+            f"actions {self.action_dim}",
+        ]
+        if success:
+            parts.append(f"successful {sum(success)}/{len(success)}")
+        return ", ".join(parts)
+
+
+def as_demonstrations(demos: Demonstrations | str | os.PathLike[str] | Iterable[Any], trusted: bool = False) -> Demonstrations:
+    """Accept a :class:`Demonstrations`, a file path, or an iterable of episodes (Episode or Minari-style dicts)."""
+    if isinstance(demos, Demonstrations):
+        return demos
+    if isinstance(demos, (str, os.PathLike)):
+        return Demonstrations.load(demos, trusted=trusted)
+    return Demonstrations(list(demos))
+
+
+def space_description(space: spaces.Space) -> dict[str, Any]:
+    """A JSON-serialisable description of a Box or Dict-of-Box space (keys, shapes, dtypes; finite bounds)."""
+    if isinstance(space, spaces.Dict):
+        return {"type": "Dict", "spaces": {key: space_description(sub) for key, sub in space.spaces.items()}}
+    if isinstance(space, spaces.Box):
+        desc: dict[str, Any] = {"type": "Box", "shape": list(space.shape), "dtype": str(space.dtype)}
+        if np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high)):
+            desc.update(low=space.low.tolist(), high=space.high.tolist())
+        return desc
+    return {"type": type(space).__name__}
+
+
+# -------------------------------------------------------------------------------------------------- helpers
+def _as_observations(obs: Any) -> Observation:
+    if isinstance(obs, Mapping):
+        return {str(key): np.asarray(value) for key, value in obs.items()}
+    if isinstance(obs, (list, tuple)) and obs and isinstance(obs[0], Mapping):
+        return {str(key): np.stack([np.asarray(o[key]) for o in obs]) for key in obs[0]}
+    return np.asarray(obs)
+
+
+def _items(obs: Observation) -> list[tuple[str | None, np.ndarray]]:
+    return list(obs.items()) if isinstance(obs, dict) else [(None, obs)]  # type: ignore[list-item]
+
+
+def _get(obs: Observation, key: str | None) -> np.ndarray:
+    return obs if key is None else obs[key]  # type: ignore[index,return-value]
+
+
+def _name(key: str | None) -> str:
+    return "observation" if key is None else f"observation '{key}'"
+
+
+def _npz_obs_key(key: str | None) -> str:
+    return "obs" if key is None else f"obs.{key}"
+
+
+def _per_step(values: Any, n_steps: int, name: str, dtype: Any, default: Any = None) -> np.ndarray:
+    arr = np.asarray(values, dtype=dtype).reshape(-1)
+    if arr.size == 0 and default is not None:
+        return np.full(n_steps, default, dtype=dtype)
+    if len(arr) != n_steps:
+        raise DemoError(f"episode has {n_steps} actions but {len(arr)} {name}")
+    return arr
+
+
+def _successes_from_infos(infos: Any, n_steps: int) -> np.ndarray | None:
+    if isinstance(infos, Mapping):
+        values = infos.get("is_success")
+        return None if values is None else _per_step(values, n_steps, "is_success infos", np.float32)
+    infos = list(infos)
+    if len(infos) < n_steps or not all(isinstance(info, Mapping) and "is_success" in info for info in infos[:n_steps]):
+        return None
+    # SurRoL stores one info per step; Minari may prepend the reset info, so take the last n_steps
+    return np.array([float(info["is_success"]) for info in infos[-n_steps:]], dtype=np.float32)
+
+
+def _layout_mismatch(reference: Observation, other: Observation) -> str | None:
+    if isinstance(reference, dict) != isinstance(other, dict):
+        return "one has dict observations, the other arrays"
+    ref_items, other_items = dict(_items(reference)), dict(_items(other))
+    if set(ref_items) != set(other_items):
+        return f"observation keys {sorted(map(str, other_items))} differ from {sorted(map(str, ref_items))}"
+    for key, arr in ref_items.items():
+        if other_items[key].shape[1:] != arr.shape[1:]:
+            return f"{_name(key)} shape {other_items[key].shape[1:]} differs from {arr.shape[1:]}"
+    return None
+
+
+def _check_finite(ep: Episode, index: int) -> None:
+    for key, arr in _items(ep.observations):
+        if np.issubdtype(arr.dtype, np.floating) and not np.all(np.isfinite(arr)):
+            t = int(np.argwhere(~np.isfinite(arr))[0, 0])
+            raise DemoError(f"episode {index}: {_name(key)} at step {t} holds NaN or infinity")
+    for name, arr in (("actions", ep.actions), ("rewards", ep.rewards)):
+        if not np.all(np.isfinite(arr)):
+            t = int(np.argwhere(~np.isfinite(arr))[0, 0])
+            raise DemoError(f"episode {index}: {name} at step {t} hold NaN or infinity")
+
+
+def _check_shape(what: str, expected: tuple[int, ...] | None, got: tuple[int, ...]) -> None:
+    if tuple(expected or ()) != tuple(got):
+        raise DemoError(f"{what} shape differs: env expects {tuple(expected or ())}, demos have {tuple(got)}")

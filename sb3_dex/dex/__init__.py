@@ -1,0 +1,4 @@
+from sb3_dex.dex.dex import DEX
+from sb3_dex.dex.policies import DEXPolicy, MlpPolicy, MultiInputPolicy
+
+__all__ = ["DEX", "DEXPolicy", "MlpPolicy", "MultiInputPolicy"]

@@ -1,0 +1,573 @@
+"""DEX: Demonstration-guided EXploration (Huang et al., ICRA 2023), as an SB3 TD3 subclass."""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Iterable
+from typing import Any, ClassVar, Literal, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from gymnasium.envs.registration import registry as gym_registry
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.noise import ActionNoise, NormalActionNoise
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.utils import polyak_update
+from stable_baselines3.common.vec_env import DummyVecEnv
+from stable_baselines3.common.vec_env.vec_normalize import VecNormalize
+from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
+from stable_baselines3.td3.td3 import TD3
+from torch.nn import functional as F
+
+from sb3_dex.buffers import DemoHerReplayBuffer, DemoReplayBuffer, DemoSamples, check_goal_space
+from sb3_dex.demos import DemoError, Demonstrations, as_demonstrations, cached_demonstrations, collect_demonstrations
+from sb3_dex.dex.policies import DEXPolicy, MlpPolicy, MultiInputPolicy
+from sb3_dex.estimators import BCExpert, ExpertEstimator, KNNExpert, action_distance
+
+SelfDEX = TypeVar("SelfDEX", bound="DEX")
+Support = tuple[th.Tensor, th.Tensor] | tuple[None, None]
+Guidance = Literal["both", "actor", "none"]
+DemoSource = Demonstrations | str | os.PathLike[str] | Iterable[Any] | None
+
+logger = logging.getLogger("sb3_dex")
+_said = {"cpu": False}
+
+
+class DEX(TD3):
+    """
+    DEX: Demonstration-guided EXploration (DDPG + HER guided by an estimated expert action).
+    Paper: Huang et al., "Demonstration-Guided Reinforcement Learning with Efficient Exploration for Task Automation
+    of Surgical Robot", ICRA 2023, https://arxiv.org/abs/2302.09772 (reference code: med-air/DEX)
+
+    Both the critic target and the actor loss are penalised by ``α·d(π(s), π̂ᵉ(s))``, the distance between the
+    agent's action and the expert's action estimated at that state (kNN-LWR over demo states, or a BC network),
+    with ``d(a, b) = ‖a - b‖² / dim_a``. The defaults are the paper's DDPG settings: one critic, no target-policy
+    smoothing, no policy delay, 3x256 ReLU nets, Gaussian exploration noise 0.1, 1000 random warm-up steps and 40
+    gradient steps per 50-step episode.
+
+    Demonstrations: a file, a :class:`~sb3_dex.demos.Demonstrations`, a list of episode dicts, or ``None``: then DEX
+    collects ``n_demos`` successful episodes with the env's scripted expert (``expert_action(obs)`` or SurRoL's
+    ``get_oracle_action``) before learning, caches them on disk and logs it.
+
+    :param policy: policy class or alias (``"MultiInputPolicy"`` for goal envs, ``"MlpPolicy"``)
+    :param env: the environment (gymnasium id, env or VecEnv)
+    :param learning_rate: learning rate of actor and critic (constant or schedule)
+    :param buffer_size: replay buffer capacity (agent transitions)
+    :param learning_starts: random-action warm-up steps before learning
+    :param batch_size: agent minibatch size
+    :param tau: soft target update coefficient
+    :param gamma: discount factor
+    :param train_freq: update the model every ``train_freq`` steps (or ``(n, "episode")``)
+    :param gradient_steps: gradient steps per update
+    :param action_noise: exploration noise; ``"auto"``: Gaussian with std 0.1 (the paper's), ``None``: none
+    :param replay_buffer_class: ``None`` picks :class:`DemoHerReplayBuffer` for goal envs and :class:`DemoReplayBuffer`
+        otherwise; any replay buffer class with ``add_demonstrations``/``sample_demos`` works
+    :param replay_buffer_kwargs: keyword arguments of the replay buffer (e.g. ``n_sampled_goal``, ``demo_in_replay``)
+    :param optimize_memory_usage: SB3's memory-efficient buffer variant (not with HER)
+    :param n_steps: n-step returns (only with SB3's default buffers, so only 1 here)
+    :param policy_delay: update the actor every ``policy_delay`` critic updates (DDPG/DEX: 1)
+    :param target_policy_noise: std of the target-policy smoothing noise (DDPG/DEX: 0)
+    :param target_noise_clip: clip of the target-policy smoothing noise
+    :param alpha: guidance weight α (paper: 5), a float or a schedule of the remaining progress (1 → 0)
+    :param guidance: where the guidance term applies: ``"both"`` (DEX), ``"actor"`` (DEX-RA) or ``"none"`` (DEX-AC)
+    :param expert_estimator: ``"knn"`` (kNN-LWR, default), ``"bc"`` (DEX-BC) or an :class:`ExpertEstimator`
+    :param k: neighbours of the kNN estimator (paper: 5)
+    :param knn_support: kNN support set: ``"batch"``, a fresh demo minibatch per gradient step (paper and reference),
+        or ``"all"``, every demo transition (its original goals)
+    :param demo_batch_size: size of the demo minibatch drawn per gradient step
+    :param demonstrations: demo file, :class:`~sb3_dex.demos.Demonstrations`, list of episodes, or ``None`` (collect)
+    :param n_demos: episodes to collect when ``demonstrations`` is None (paper: 100)
+    :param demo_seed: seed of the demo collection (default: the model's seed, else 0)
+    :param demo_cache_dir: folder of the demo cache (default ``$SB3_DEX_CACHE_DIR`` or ``~/.cache/sb3_dex/demos``)
+    :param trust_demo_file: allow pickle when reading SurRoL-style demo files (only for files you trust)
+    :param action_l2: weight of the actor's action penalty ``mean(π(s)²)`` (reference: 1)
+    :param target_clip: clip of the critic target: ``"auto"`` uses ``[-5/(1-γ), 0]`` when all rewards seen before the
+        first update (demos included) are sparse in {-1, 0}, and no clip otherwise; a ``(low, high)`` pair; or ``None``
+    :param bc_kwargs: options of the BC estimator (``net_arch``, ``learning_rate``, ``pretrain_steps``, ``online``)
+    :param stats_window_size: window of the rollout statistics
+    :param tensorboard_log: tensorboard log folder
+    :param policy_kwargs: policy keyword arguments (see :class:`~sb3_dex.dex.policies.DEXPolicy`)
+    :param verbose: 0 silent, 1 info, 2 debug
+    :param seed: random seed
+    :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``
+    :param _init_setup_model: build the networks at construction
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
+        "MlpPolicy": MlpPolicy,
+        "MultiInputPolicy": MultiInputPolicy,
+    }
+    policy: DEXPolicy
+    replay_buffer: DemoHerReplayBuffer | DemoReplayBuffer  # type: ignore[assignment]
+
+    def __init__(
+        self,
+        policy: str | type[DEXPolicy],
+        env: GymEnv | str | None,
+        learning_rate: float | Schedule = 1e-3,
+        buffer_size: int = 1_000_000,
+        learning_starts: int = 1000,
+        batch_size: int = 128,
+        tau: float = 0.005,
+        gamma: float = 0.99,
+        train_freq: int | tuple[int, str] = 50,
+        gradient_steps: int = 40,
+        action_noise: ActionNoise | Literal["auto"] | None = "auto",
+        replay_buffer_class: type[ReplayBuffer] | None = None,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        optimize_memory_usage: bool = False,
+        n_steps: int = 1,
+        policy_delay: int = 1,
+        target_policy_noise: float = 0.0,
+        target_noise_clip: float = 0.0,
+        alpha: float | Schedule = 5.0,
+        guidance: Guidance = "both",
+        expert_estimator: str | ExpertEstimator = "knn",
+        k: int = 5,
+        knn_support: Literal["batch", "all"] = "batch",
+        demo_batch_size: int = 128,
+        demonstrations: DemoSource = None,
+        n_demos: int = 100,
+        demo_seed: int | None = None,
+        demo_cache_dir: str | None = None,
+        trust_demo_file: bool = False,
+        action_l2: float = 1.0,
+        target_clip: Literal["auto"] | tuple[float, float] | None = "auto",
+        bc_kwargs: dict[str, Any] | None = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ):
+        super().__init__(
+            policy,
+            env,  # type: ignore[arg-type]
+            learning_rate=learning_rate,
+            buffer_size=buffer_size,
+            learning_starts=learning_starts,
+            batch_size=batch_size,
+            tau=tau,
+            gamma=gamma,
+            train_freq=train_freq,
+            gradient_steps=gradient_steps,
+            action_noise=None,
+            replay_buffer_class=replay_buffer_class,
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            optimize_memory_usage=optimize_memory_usage,
+            n_steps=n_steps,
+            policy_delay=policy_delay,
+            target_policy_noise=target_policy_noise,
+            target_noise_clip=target_noise_clip,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            policy_kwargs=policy_kwargs,
+            verbose=verbose,
+            seed=seed,
+            device=device,
+            _init_setup_model=False,
+        )
+        self._warn_device(device)
+        if action_noise == "auto" and getattr(self, "action_space", None) is not None:
+            action_dim = int(np.prod(self.action_space.shape))  # type: ignore[arg-type]
+            action_noise = NormalActionNoise(np.zeros(action_dim), 0.1 * np.ones(action_dim))
+        self.action_noise = action_noise if isinstance(action_noise, ActionNoise) else None
+        self.alpha = alpha
+        self.guidance = guidance
+        self.expert_estimator = expert_estimator
+        self.k = k
+        self.knn_support = knn_support
+        self.demo_batch_size = demo_batch_size
+        self.demonstrations = demonstrations
+        self.n_demos = n_demos
+        self.demo_seed = demo_seed
+        self.demo_cache_dir = demo_cache_dir
+        self.trust_demo_file = trust_demo_file
+        self.action_l2 = action_l2
+        self.target_clip = target_clip
+        self.bc_kwargs = dict(bc_kwargs or {})
+        self._target_clip_range: tuple[float, float] | None = None
+        self._target_clip_decided = False
+        self._normalized_upto = 0
+        self._bc_pretrained = False
+        self._demo_origin: str | None = None
+        self._check_hyperparameters()
+        # DDPG-style single critic unless asked otherwise (set here, not in YAML: the zoo's Optuna converter
+        # replaces policy_kwargs wholesale)
+        self.policy_kwargs.setdefault("n_critics", 1)
+        if _init_setup_model:
+            self._setup_model()
+
+    # ------------------------------------------------------------------------------------------- set-up
+    def _check_hyperparameters(self) -> None:
+        if self.guidance not in ("both", "actor", "none"):
+            raise ValueError(f"guidance must be 'both' (DEX), 'actor' (DEX-RA) or 'none' (DEX-AC), got {self.guidance!r}")
+        if not callable(self.alpha):
+            self._validated_alpha(self.alpha)
+        if not isinstance(self.k, (int, np.integer)) or self.k < 1:
+            raise ValueError(f"k must be an integer >= 1, got {self.k!r}")
+        if self.knn_support not in ("batch", "all"):
+            raise ValueError(f"knn_support must be 'batch' or 'all', got {self.knn_support!r}")
+        if self.knn_support == "batch" and self.expert_estimator == "knn" and self.k > self.demo_batch_size:
+            raise ValueError(f"k = {self.k} is larger than the kNN support set (demo_batch_size = {self.demo_batch_size})")
+        if self.demo_batch_size < 1 or self.n_demos < 1:
+            raise ValueError(f"demo_batch_size and n_demos must be >= 1, got {self.demo_batch_size} and {self.n_demos}")
+        if not isinstance(self.expert_estimator, str):
+            if not isinstance(self.expert_estimator, ExpertEstimator):
+                raise TypeError("expert_estimator must be 'knn', 'bc' or an object with `uses_support` and `estimate()`")
+        elif self.expert_estimator not in ("knn", "bc"):
+            raise ValueError(f"expert_estimator must be 'knn', 'bc' or an ExpertEstimator, got {self.expert_estimator!r}")
+        if self.action_l2 < 0:
+            raise ValueError(f"action_l2 must be >= 0, got {self.action_l2}")
+        if self.target_clip not in ("auto", None):
+            low, high = self.target_clip  # type: ignore[misc]
+            if not low < high:
+                raise ValueError(f"target_clip must be (low, high) with low < high, got {self.target_clip}")
+
+    @staticmethod
+    def _validated_alpha(value: Any) -> float:
+        alpha = float(value)
+        if not np.isfinite(alpha) or alpha < 0:
+            raise ValueError(f"alpha must be a finite number >= 0, got {value!r}")
+        return alpha
+
+    @staticmethod
+    def _warn_device(requested: th.device | str) -> None:
+        """SB3 falls back to the CPU silently when CUDA is missing: say so."""
+        if th.cuda.is_available():
+            return
+        if str(requested).startswith("cuda"):
+            logger.warning("DEX: device=%r was asked for but CUDA is not available; running on the CPU.", str(requested))
+        elif str(requested) == "auto" and not _said["cpu"]:
+            logger.info("DEX: no CUDA device found; running on the CPU.")
+            _said["cpu"] = True
+
+    def _setup_model(self) -> None:
+        if self.replay_buffer_class is None and self.observation_space is not None:
+            is_goal_env = isinstance(self.observation_space, spaces.Dict) and "desired_goal" in self.observation_space.spaces
+            self.replay_buffer_class = DemoHerReplayBuffer if is_goal_env else DemoReplayBuffer
+        if self.replay_buffer_class is not None:
+            if issubclass(self.replay_buffer_class, HerReplayBuffer):
+                check_goal_space(self.observation_space)
+            if not hasattr(self.replay_buffer_class, "add_demonstrations"):
+                raise TypeError(
+                    f"DEX needs a replay buffer that holds demonstrations (DemoHerReplayBuffer or DemoReplayBuffer), "
+                    f"got {self.replay_buffer_class.__name__}"
+                )
+        # A HER buffer needs the env: without one (e.g. `DEX.load(path)` for prediction), defer it to `set_env`
+        deferred = self.env is None and self.replay_buffer is None
+        if deferred:
+            self.replay_buffer = _DEFERRED  # type: ignore[assignment]
+        super()._setup_model()
+        if deferred:
+            self.replay_buffer = None  # type: ignore[assignment]
+        self._setup_estimator()
+
+    def _setup_estimator(self) -> None:
+        if self.expert_estimator == "knn":
+            self.expert: Any = KNNExpert(k=int(self.k))
+        elif self.expert_estimator == "bc":
+            action_dim = int(np.prod(self.action_space.shape))  # type: ignore[arg-type]
+            self.expert = BCExpert(self.policy.normalizer.state_dim, action_dim, **self.bc_kwargs).to(self.device)
+        else:
+            self.expert = self.expert_estimator
+
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        super().set_env(env, force_reset)
+        if self.replay_buffer is None:
+            self.replay_buffer = self._make_replay_buffer()
+        elif isinstance(self.replay_buffer, HerReplayBuffer) and self.replay_buffer.env is None:
+            self.replay_buffer.set_env(self.env)  # type: ignore[arg-type]
+
+    def _make_replay_buffer(self) -> DemoHerReplayBuffer | DemoReplayBuffer:
+        kwargs = dict(self.replay_buffer_kwargs)
+        assert self.replay_buffer_class is not None
+        if issubclass(self.replay_buffer_class, HerReplayBuffer):
+            kwargs["env"] = self.env
+        return self.replay_buffer_class(  # type: ignore[return-value]
+            self.buffer_size,
+            self.observation_space,
+            self.action_space,
+            device=self.device,
+            n_envs=self.n_envs,
+            optimize_memory_usage=self.optimize_memory_usage,
+            **kwargs,
+        )
+
+    def _setup_learn(
+        self,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        reset_num_timesteps: bool = True,
+        tb_log_name: str = "run",
+        progress_bar: bool = False,
+    ) -> tuple[int, Any]:
+        if self._vec_normalize_env is not None and bool(self.policy.normalizer.enabled):
+            self.policy.normalizer.enabled.fill_(False)
+            logger.info("DEX: the env is wrapped in VecNormalize, so the policy's own observation normaliser is off.")
+        self._ensure_demonstrations()
+        return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+
+    # ------------------------------------------------------------------------------------ demonstrations
+    def add_demonstrations(self, demonstrations: DemoSource) -> None:
+        """Check ``demonstrations`` against the env's spaces and put them in the replay buffer's demo store.
+
+        Their observations also enter the normaliser's statistics (as in the reference).
+        """
+        demos = as_demonstrations(demonstrations, trusted=self.trust_demo_file)  # type: ignore[arg-type]
+        demos.check_spaces(self.observation_space, self.action_space)
+        if self.replay_buffer is None:
+            raise RuntimeError("DEX has no replay buffer yet: pass an env (DEX.load(path, env=env) or set_env) first")
+        self.replay_buffer.add_demonstrations(demos, scale_action=self.policy.scale_action)
+        vec_normalize = self._vec_normalize_env
+        for episode in demos:
+            self.policy.normalizer.update(episode.observations)
+            if vec_normalize is not None and vec_normalize.training and vec_normalize.norm_obs:
+                _update_vec_normalize(vec_normalize, episode.observations)
+
+    def _ensure_demonstrations(self) -> None:
+        if self.replay_buffer is not None and self.replay_buffer.n_demo_transitions > 0:
+            return
+        if self.demonstrations is not None:
+            self.add_demonstrations(self.demonstrations)
+            in_memory = not isinstance(self.demonstrations, (str, os.PathLike))
+            self._demo_origin = "in-memory episodes" if in_memory else os.fspath(self.demonstrations)  # type: ignore[arg-type]
+            logger.info(
+                "DEX: using %d demonstration transitions from %s.", self.replay_buffer.n_demo_transitions, self._demo_origin
+            )
+            return
+        if self._demo_origin == "in-memory episodes":
+            raise DemoError(
+                "this model was trained with in-memory demonstrations, which are not stored in the model file: pass them "
+                "again with model.add_demonstrations(episodes), or load the replay buffer saved with save_replay_buffer()"
+            )
+        self.add_demonstrations(self._collect_demonstrations())
+        self._demo_origin = "scripted expert"
+
+    def _collect_demonstrations(self) -> Demonstrations:
+        seed = self.demo_seed if self.demo_seed is not None else (self.seed if self.seed is not None else 0)
+        assert self.env is not None
+        spec = self.env.get_attr("spec", indices=[0])[0]
+        if spec is not None and spec.id in gym_registry:
+            kwargs = dict(spec.kwargs or {})
+            kwargs.pop("render_mode", None)
+            demos, path, collected = cached_demonstrations(
+                spec.id, self.n_demos, seed, kwargs, self.demo_cache_dir, progress_bar=self.verbose > 0
+            )
+            verb = "collected" if collected else "loaded cached"
+            logger.info(
+                "DEX: no demonstrations were given; %s %d episodes of the scripted expert of %s (seed %d): %s",
+                verb,
+                len(demos),
+                spec.id,
+                seed,
+                path,
+            )
+            return demos
+        base = self.env.unwrapped
+        if isinstance(base, DummyVecEnv):
+            logger.info(
+                "DEX: no demonstrations were given; collecting %d episodes with the env's scripted expert.", self.n_demos
+            )
+            return collect_demonstrations(base.envs[0], self.n_demos, seed=seed, progress_bar=self.verbose > 0)
+        raise DemoError(
+            "DEX needs demonstrations: pass demonstrations=<file or episodes>, or use a registered env with a scripted "
+            "expert (expert_action(obs)) so DEX can collect them itself"
+        )
+
+    # ------------------------------------------------------------------------------------------ training
+    def _current_alpha(self) -> float:
+        value = self.alpha(self._current_progress_remaining) if callable(self.alpha) else self.alpha
+        return self._validated_alpha(value)
+
+    def _update_normalizer(self) -> None:
+        """Add the observations stored since the last call to the statistics (once per ``train``, as the reference
+        updates its normaliser once per episode, before the gradient steps)."""
+        buffer = self.replay_buffer
+        n_new = (buffer.pos - self._normalized_upto) % buffer.buffer_size
+        if n_new:
+            rows = (self._normalized_upto + np.arange(n_new)) % buffer.buffer_size
+            obs = buffer.next_observations
+            if isinstance(obs, dict):
+                self.policy.normalizer.update({key: value[rows].reshape(-1, *value.shape[2:]) for key, value in obs.items()})
+            else:
+                self.policy.normalizer.update(obs[rows].reshape(-1, *obs.shape[2:]))
+        self._normalized_upto = buffer.pos
+
+    def _decide_target_clip(self) -> None:
+        if self.target_clip != "auto":
+            self._target_clip_range = self.target_clip  # type: ignore[assignment]
+        else:
+            rewards = [self.replay_buffer.rewards[: self.replay_buffer.size()].ravel()]
+            if self.replay_buffer.demo_store is not None:
+                rewards.append(self.replay_buffer.demo_store.rewards[: self.replay_buffer.demo_store.size()].ravel())
+            seen = np.unique(np.concatenate(rewards))
+            sparse = bool(np.isin(seen, (-1.0, 0.0)).all())
+            self._target_clip_range = (-5.0 / (1.0 - self.gamma), 0.0) if sparse else None
+            logger.info(
+                "DEX: rewards seen so far are %s, so the critic target is %s.",
+                "sparse in {-1, 0}" if sparse else f"not sparse (e.g. {seen[:5].tolist()})",
+                f"clipped to {self._target_clip_range}" if sparse else "not clipped",
+            )
+        self._target_clip_decided = True
+
+    def _support(self, demo: DemoSamples) -> tuple[Support, Support]:
+        """Estimator support sets in network-input space: (s_d, a_d) for the actor term, (s'_d, a'_d) for the target."""
+        if self.knn_support == "all":
+            demo = self.replay_buffer.demo_transitions(env=self._vec_normalize_env)
+        with th.no_grad():
+            return (
+                (self.policy.state(demo.observations), demo.actions),
+                (self.policy.state(demo.next_observations), demo.next_actions),
+            )
+
+    def _pretrain_bc(self) -> None:
+        losses = []
+        for _ in range(self.expert.pretrain_steps):
+            demo = self.replay_buffer.sample_demos(self.demo_batch_size, env=self._vec_normalize_env)
+            with th.no_grad():
+                states = self.policy.state(demo.observations)
+            losses.append(self.expert.train_step(states, demo.actions))
+        if losses:
+            self.logger.record("train/bc_pretrain_loss", losses[-1])
+        self._bc_pretrained = True
+
+    def train(self, gradient_steps: int, batch_size: int = 128) -> None:
+        self.policy.set_training_mode(True)
+        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
+        self._update_normalizer()
+        if not self._target_clip_decided:
+            self._decide_target_clip()
+        is_bc = isinstance(self.expert, BCExpert)
+        if is_bc and not self._bc_pretrained:
+            self._pretrain_bc()
+        alpha = self._current_alpha()
+        # with α = 0 no demo batch is drawn at all, so DEX reduces to TD3 + HER exactly (same random stream)
+        guided = alpha > 0 and self.guidance != "none"
+        draw_demos = guided and (self.expert.uses_support or (is_bc and self.expert.online))
+        no_support = (None, None)
+
+        actor_losses, critic_losses, distances, bc_losses, targets = [], [], [], [], []
+        for _ in range(gradient_steps):
+            self._n_updates += 1
+            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[arg-type]
+            discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
+            support, next_support = no_support, no_support
+            if draw_demos:
+                demo = self.replay_buffer.sample_demos(self.demo_batch_size, env=self._vec_normalize_env)
+                support, next_support = self._support(demo)
+                if is_bc and self.expert.online:
+                    bc_losses.append(self.expert.train_step(support[0], demo.actions))
+
+            with th.no_grad():
+                noise = replay_data.actions.clone().data.normal_(0, self.target_policy_noise)
+                noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
+                next_actions = (self.actor_target(replay_data.next_observations) + noise).clamp(-1, 1)
+                next_q_values = th.cat(self.critic_target(replay_data.next_observations, next_actions), dim=1)
+                next_q_values, _ = th.min(next_q_values, dim=1, keepdim=True)
+                target_q_values = replay_data.rewards + (1 - replay_data.dones) * discounts * next_q_values
+                # ---- DEX guidance 1/2, critic target: y -= α·d(π'(s'), π̂ᵉ(s')), π̂ᵉ regressed on the demos' (s'_d, a'_d)
+                if guided and self.guidance == "both":
+                    expert_next = self.expert.estimate(self.policy.state(replay_data.next_observations), *next_support)
+                    target_q_values = target_q_values - alpha * action_distance(next_actions, expert_next).unsqueeze(1)
+                if self._target_clip_range is not None:
+                    target_q_values = target_q_values.clamp(*self._target_clip_range)
+                targets.append(target_q_values)
+
+            current_q_values = self.critic(replay_data.observations, replay_data.actions)
+            critic_loss = sum(F.mse_loss(current_q, target_q_values) for current_q in current_q_values)
+            assert isinstance(critic_loss, th.Tensor)
+            critic_losses.append(critic_loss.item())
+            self.critic.optimizer.zero_grad()
+            critic_loss.backward()
+            self.critic.optimizer.step()
+
+            if self._n_updates % self.policy_delay == 0:
+                actions_pi = self.actor(replay_data.observations)
+                actor_loss = -self.critic.q1_forward(replay_data.observations, actions_pi).mean()
+                # ---- DEX guidance 2/2, actor loss: L_π += α·d(π(s), π̂ᵉ(s)), π̂ᵉ regressed on the demos' (s_d, a_d)
+                if guided:
+                    with th.no_grad():
+                        expert_now = self.expert.estimate(self.policy.state(replay_data.observations), *support)
+                    distance = action_distance(actions_pi, expert_now).mean()
+                    actor_loss = actor_loss + alpha * distance
+                    distances.append(distance.item())
+                if self.action_l2 > 0:
+                    actor_loss = actor_loss + self.action_l2 * actions_pi.pow(2).mean()
+                actor_losses.append(actor_loss.item())
+                self.actor.optimizer.zero_grad()
+                actor_loss.backward()
+                self.actor.optimizer.step()
+
+                polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+                polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
+                polyak_update(self.critic_batch_norm_stats, self.critic_batch_norm_stats_target, 1.0)
+                polyak_update(self.actor_batch_norm_stats, self.actor_batch_norm_stats_target, 1.0)
+
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/alpha", alpha)
+        if actor_losses:
+            self.logger.record("train/actor_loss", np.mean(actor_losses))
+        self.logger.record("train/critic_loss", np.mean(critic_losses))
+        if distances:
+            self.logger.record("train/guidance_distance", np.mean(distances))
+        if bc_losses:
+            self.logger.record("train/bc_loss", np.mean(bc_losses))
+        if targets:
+            all_targets = th.cat(targets)
+            self.logger.record("train/target_q_mean", all_targets.mean().item())
+            self.logger.record("train/target_q_min", all_targets.min().item())
+            self.logger.record("train/target_q_max", all_targets.max().item())
+
+    def learn(
+        self: SelfDEX,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "DEX",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfDEX:
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )
+
+    # ------------------------------------------------------------------------------------------ save/load
+    def _excluded_save_params(self) -> list[str]:
+        excluded = [*super()._excluded_save_params(), "expert"]
+        if not isinstance(self.demonstrations, (str, os.PathLike, type(None))):
+            # in-memory episodes live in the replay buffer (save_replay_buffer), not in the model file
+            excluded.append("demonstrations")
+        return excluded
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        state_dicts, variables = super()._get_torch_save_params()
+        if self.expert_estimator == "bc":
+            state_dicts = [*state_dicts, "expert", "expert.optimizer"]
+        return state_dicts, variables
+
+
+def _update_vec_normalize(vec_normalize: VecNormalize, observations: np.ndarray | dict[str, np.ndarray]) -> None:
+    """Let VecNormalize's statistics see the demo states too (the reference includes demos in its statistics)."""
+    if isinstance(observations, dict):
+        for key in vec_normalize.norm_obs_keys:
+            vec_normalize.obs_rms[key].update(observations[key])  # type: ignore[index]
+    else:
+        vec_normalize.obs_rms.update(observations)  # type: ignore[union-attr]
+
+
+class _Deferred:
+    """Placeholder that keeps SB3 from building a HER buffer without an env (see ``DEX._setup_model``)."""
+
+
+_DEFERRED = _Deferred()

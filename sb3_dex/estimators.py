@@ -1,0 +1,109 @@
+"""Expert-action estimators: ``π̂ᵉ(s)``, the expert's action at any state, including states no demo visited.
+
+All estimators work on batches of normalised states (the networks' input space, see ``DEXPolicy.state``).
+A support set ``(support_states, support_actions)`` of demonstration pairs is passed on every call: the kNN
+estimator regresses over it, the BC estimator ignores it.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import torch as th
+from stable_baselines3.common.torch_layers import create_mlp
+from torch import nn
+
+
+@runtime_checkable
+class ExpertEstimator(Protocol):
+    """What DEX needs from an estimator of the expert's action.
+
+    ``uses_support``: whether :meth:`estimate` reads the support set (if not, DEX samples no demo batch for it).
+    Custom estimators are pickled with the model, so they must be picklable.
+    """
+
+    uses_support: bool
+
+    def estimate(self, states: th.Tensor, support_states: th.Tensor, support_actions: th.Tensor) -> th.Tensor:
+        """Estimated expert actions ``(B, action_dim)`` (in [-1, 1]) for ``states`` ``(B, state_dim)``."""
+        ...
+
+
+class KNNExpert:
+    """k-nearest-neighbour locally weighted regression (the paper's Eq. 5).
+
+    For a query state x, take the k support states nearest to x in Euclidean distance ``d_i``, weight them with an
+    exponential kernel ``w_i = exp(-d_i / T) / Σ_j exp(-d_j / T)`` and return ``Σ_i w_i a_i``. The reference uses
+    T = 1 on raw distances. Vectorised over the batch with ``cdist`` + ``topk``.
+
+    :param k: number of neighbours (paper: 5)
+    :param temperature: kernel temperature T
+    """
+
+    uses_support = True
+
+    def __init__(self, k: int = 5, temperature: float = 1.0):
+        if not isinstance(k, int) or k < 1:
+            raise ValueError(f"k must be an integer >= 1, got {k!r}")
+        if not temperature > 0:
+            raise ValueError(f"temperature must be > 0, got {temperature!r}")
+        self.k = k
+        self.temperature = temperature
+
+    def estimate(self, states: th.Tensor, support_states: th.Tensor, support_actions: th.Tensor) -> th.Tensor:
+        if self.k > len(support_states):
+            raise ValueError(f"k = {self.k} is larger than the support set ({len(support_states)} demo states)")
+        distances = th.cdist(states, support_states)
+        nearest, index = distances.topk(self.k, dim=1, largest=False)
+        weights = th.softmax(-nearest / self.temperature, dim=1)
+        return th.einsum("bk,bka->ba", weights, support_actions[index])
+
+
+class BCExpert(nn.Module):
+    """A behaviour-cloned expert: an MLP (tanh output) regressing demo actions from demo states (DEX-BC).
+
+    Trained before learning (``pretrain_steps`` minibatches) and, if ``online``, one step per DEX gradient step on the
+    demo batch, so it follows the moving observation normaliser. Saved and restored with the model.
+
+    :param state_dim: state size
+    :param action_dim: action size
+    :param net_arch: hidden layers
+    :param learning_rate: Adam learning rate
+    :param pretrain_steps: minibatch updates before learning starts
+    :param online: keep training on the demo batch during learning
+    """
+
+    uses_support = False
+
+    def __init__(
+        self,
+        state_dim: int,
+        action_dim: int,
+        net_arch: list[int] | tuple[int, ...] = (256, 256, 256),
+        learning_rate: float = 1e-3,
+        pretrain_steps: int = 2000,
+        online: bool = True,
+    ):
+        super().__init__()
+        self.pretrain_steps = pretrain_steps
+        self.online = online
+        self.net = nn.Sequential(*create_mlp(state_dim, action_dim, list(net_arch), squash_output=True))
+        self.optimizer = th.optim.Adam(self.parameters(), lr=learning_rate)
+
+    def estimate(
+        self, states: th.Tensor, support_states: th.Tensor | None = None, support_actions: th.Tensor | None = None
+    ) -> th.Tensor:
+        return self.net(states)
+
+    def train_step(self, states: th.Tensor, actions: th.Tensor) -> float:
+        """One supervised step on ``(states, actions)``; returns the loss ``mean ‖π(s) - a‖² / dim_a``."""
+        loss = action_distance(self.net(states), actions).mean()
+        self.optimizer.zero_grad()
+        loss.backward()
+        self.optimizer.step()
+        return loss.item()
+
+
+def action_distance(a: th.Tensor, b: th.Tensor) -> th.Tensor:
+    """``d(a, b) = ‖a - b‖² / dim_a`` per row (the paper's normalised action distance)."""
+    return (a - b).pow(2).mean(dim=-1)
