@@ -67,6 +67,7 @@ class _DemoStoreMixin:
     demo_store: ReplayBuffer | None
     demo_in_replay: bool
     _demo_next_index: np.ndarray
+    _demo_candidates: np.ndarray
     _device: th.device
     observation_space: spaces.Space
     action_space: spaces.Space
@@ -117,23 +118,22 @@ class _DemoStoreMixin:
                 pos += 1
         self.demo_store = store
         self._demo_next_index = next_index
+        self._demo_candidates = np.flatnonzero(next_index >= 0)
 
     def sample_demos(self, batch_size: int, env: VecNormalize | None = None) -> DemoSamples:
         """A demo batch with next actions (transitions that have a successor in their episode)."""
         if self.demo_store is None:
             raise RuntimeError("the buffer holds no demonstrations: call add_demonstrations() first")
-        candidates = np.flatnonzero(self._demo_next_index >= 0)
-        if len(candidates) == 0:
+        if len(self._demo_candidates) == 0:
             raise RuntimeError("every demonstration episode has a single step: no transition has a next action")
-        index = np.random.choice(candidates, size=batch_size, replace=True)
+        index = np.random.choice(self._demo_candidates, size=batch_size, replace=True)
         return self._with_next_actions(*self._sample_store(index, env, relabel=True))
 
     def demo_transitions(self, env: VecNormalize | None = None) -> DemoSamples:
         """Every demo transition that has a successor, with its original goal and next action (a full kNN support)."""
         if self.demo_store is None:
             raise RuntimeError("the buffer holds no demonstrations: call add_demonstrations() first")
-        index = np.flatnonzero(self._demo_next_index >= 0)
-        return self._with_next_actions(*self._sample_store(index, env, relabel=False))
+        return self._with_next_actions(*self._sample_store(self._demo_candidates, env, relabel=False))
 
     def _with_next_actions(self, samples: Samples, order: np.ndarray) -> DemoSamples:
         assert self.demo_store is not None
@@ -144,7 +144,8 @@ class _DemoStoreMixin:
         """Draw each element uniformly from agent and demo transitions together."""
         if not self.demo_in_replay or self.demo_store is None:
             return parent_sample(batch_size)
-        n_agent = self._n_agent_transitions()
+        # stored agent transitions (the open episodes, not yet sampleable, are a negligible part of the proportion)
+        n_agent = self.size() * self.n_envs  # type: ignore[attr-defined]
         n_demo = self.n_demo_transitions
         from_demos = int(np.random.binomial(batch_size, n_demo / (n_demo + n_agent)))
         if from_demos == 0:
@@ -153,9 +154,6 @@ class _DemoStoreMixin:
         if from_demos == batch_size:
             return demo_part
         return concat_samples(parent_sample(batch_size - from_demos), demo_part)
-
-    def _n_agent_transitions(self) -> int:
-        raise NotImplementedError
 
     def _make_store(self, size: int) -> ReplayBuffer:
         raise NotImplementedError
@@ -223,7 +221,7 @@ class DemoHerReplayBuffer(_DemoStoreMixin, HerReplayBuffer):
         )
         self.demo_in_replay = demo_in_replay
         self.demo_store = None
-        self._demo_next_index = np.zeros(0, dtype=np.int64)
+        self._demo_next_index = self._demo_candidates = np.zeros(0, dtype=np.int64)
 
     def set_env(self, env: VecEnv) -> None:
         super().set_env(env)
@@ -232,9 +230,6 @@ class DemoHerReplayBuffer(_DemoStoreMixin, HerReplayBuffer):
 
     def sample(self, batch_size: int, env: VecNormalize | None = None) -> DictReplayBufferSamples:  # type: ignore[override]
         return self._mixed_sample(lambda n: HerReplayBuffer.sample(self, n, env), batch_size, env)  # type: ignore[return-value]
-
-    def _n_agent_transitions(self) -> int:
-        return int(np.count_nonzero(self.ep_length > 0))
 
     def _make_store(self, size: int) -> HerReplayBuffer:
         return HerReplayBuffer(
@@ -300,13 +295,10 @@ class DemoReplayBuffer(_DemoStoreMixin, ReplayBuffer):
         )
         self.demo_in_replay = demo_in_replay
         self.demo_store = None
-        self._demo_next_index = np.zeros(0, dtype=np.int64)
+        self._demo_next_index = self._demo_candidates = np.zeros(0, dtype=np.int64)
 
     def sample(self, batch_size: int, env: VecNormalize | None = None) -> ReplayBufferSamples:
         return self._mixed_sample(lambda n: ReplayBuffer.sample(self, n, env), batch_size, env)  # type: ignore[return-value]
-
-    def _n_agent_transitions(self) -> int:
-        return self.size() * self.n_envs
 
     def _make_store(self, size: int) -> ReplayBuffer:
         return ReplayBuffer(
