@@ -96,7 +96,8 @@ class _DemoStoreMixin:
         :param demos: the episodes (their observation layout must match the buffer's space)
         :param scale_action: maps env-unit actions to the [-1, 1] actions stored in buffers (``policy.scale_action``)
         """
-        store = self._make_store(demos.n_transitions)
+        # one spare row: SB3's HER bookkeeping loses an episode that ends exactly where a full buffer wraps around
+        store = self._make_store(demos.n_transitions + 1)
         next_index = np.full(demos.n_transitions, -1, dtype=np.int64)
         pos = 0
         for episode in demos:

@@ -8,7 +8,6 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from conftest import bit_flipping_demos
 from stable_baselines3 import TD3, HerReplayBuffer
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.envs import BitFlippingEnv
@@ -256,7 +255,9 @@ def test_env_without_expert_or_demos_explains_what_to_pass():
 
 
 def test_k_larger_than_full_support_is_refused():
-    demos = bit_flipping_demos(n_episodes=1)
-    model = small_dex(BitFlippingEnv(n_bits=4, continuous=True), demonstrations=demos, k=5, knn_support="all")
-    with pytest.raises(ValueError, match="larger than the support set"):
+    demo = collect_demonstrations("PointPickPlace-v0", 1, progress_bar=False)[0]
+    short = {"observations": {k: v[:4] for k, v in demo.observations.items()}, "actions": demo.actions[:3],
+             "rewards": demo.rewards[:3]}
+    model = small_dex(gym.make("PointPickPlace-v0"), demonstrations=[short], k=5, knn_support="all")
+    with pytest.raises(ValueError, match="k = 5 is larger than the support set"):
         model.learn(100)

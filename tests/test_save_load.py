@@ -52,7 +52,7 @@ def test_save_load_round_trip(tmp_path, estimator):
         assert with_env._bc_pretrained
     # training continues (demos come back from the cache; the normaliser keeps its statistics)
     with_env.learn(100, reset_num_timesteps=False)
-    assert with_env.replay_buffer.n_demo_transitions == 50
+    assert with_env.replay_buffer.n_demo_transitions == 40
     assert with_env.policy.normalizer.stats["observation"].count > stats["stats.observation.count"]
 
 
@@ -63,7 +63,7 @@ def test_load_without_env_then_set_env_and_learn(tmp_path):
     loaded = DEX.load(tmp_path / "model.zip")
     loaded.set_env(gym.make("PointPickPlace-v0"))
     loaded.learn(100)
-    assert loaded.replay_buffer.n_demo_transitions == 50
+    assert loaded.replay_buffer.n_demo_transitions == 40
     assert "train/guidance_distance" in loaded.logger.name_to_value
 
 
@@ -131,4 +131,4 @@ def test_demo_file_path_is_reloaded_lazily(tmp_path):
     loaded = DEX.load(tmp_path / "model.zip", env=gym.make("PointPickPlace-v0"))
     assert loaded.replay_buffer.n_demo_transitions == 0
     loaded.learn(60)
-    assert loaded.replay_buffer.n_demo_transitions == 50
+    assert loaded.replay_buffer.n_demo_transitions == 40

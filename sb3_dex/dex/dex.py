@@ -2,41 +2,29 @@
 
 from __future__ import annotations
 
-import logging
-import os
-from collections.abc import Iterable
 from typing import Any, ClassVar, Literal, TypeVar
 
 import numpy as np
 import torch as th
-from gymnasium import spaces
-from gymnasium.envs.registration import registry as gym_registry
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.noise import ActionNoise, NormalActionNoise
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import polyak_update
-from stable_baselines3.common.vec_env import DummyVecEnv
-from stable_baselines3.common.vec_env.vec_normalize import VecNormalize
-from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 from stable_baselines3.td3.td3 import TD3
 from torch.nn import functional as F
 
-from sb3_dex.buffers import DemoHerReplayBuffer, DemoReplayBuffer, DemoSamples, check_goal_space
-from sb3_dex.demos import DemoError, Demonstrations, as_demonstrations, cached_demonstrations, collect_demonstrations
+from sb3_dex.buffers import DemoHerReplayBuffer, DemoReplayBuffer, DemoSamples
+from sb3_dex.demo_learning import DemoLearningMixin, DemoSource, TargetClip
 from sb3_dex.dex.policies import DEXPolicy, MlpPolicy, MultiInputPolicy
 from sb3_dex.estimators import BCExpert, ExpertEstimator, KNNExpert, action_distance
 
 SelfDEX = TypeVar("SelfDEX", bound="DEX")
 Support = tuple[th.Tensor, th.Tensor] | tuple[None, None]
 Guidance = Literal["both", "actor", "none"]
-DemoSource = Demonstrations | str | os.PathLike[str] | Iterable[Any] | None
-
-logger = logging.getLogger("sb3_dex")
-_said = {"cpu": False}
 
 
-class DEX(TD3):
+class DEX(DemoLearningMixin, TD3):
     """
     DEX: Demonstration-guided EXploration (DDPG + HER guided by an estimated expert action).
     Paper: Huang et al., "Demonstration-Guided Reinforcement Learning with Efficient Exploration for Task Automation
@@ -135,7 +123,7 @@ class DEX(TD3):
         demo_cache_dir: str | None = None,
         trust_demo_file: bool = False,
         action_l2: float = 1.0,
-        target_clip: Literal["auto"] | tuple[float, float] | None = "auto",
+        target_clip: TargetClip = "auto",
         bc_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
@@ -172,7 +160,7 @@ class DEX(TD3):
             device=device,
             _init_setup_model=False,
         )
-        self._warn_device(device)
+        self._init_demo_learning(demonstrations, n_demos, demo_seed, demo_cache_dir, trust_demo_file, target_clip, device)
         if action_noise == "auto" and getattr(self, "action_space", None) is not None:
             action_dim = int(np.prod(self.action_space.shape))  # type: ignore[arg-type]
             action_noise = NormalActionNoise(np.zeros(action_dim), 0.1 * np.ones(action_dim))
@@ -183,19 +171,9 @@ class DEX(TD3):
         self.k = k
         self.knn_support = knn_support
         self.demo_batch_size = demo_batch_size
-        self.demonstrations = demonstrations
-        self.n_demos = n_demos
-        self.demo_seed = demo_seed
-        self.demo_cache_dir = demo_cache_dir
-        self.trust_demo_file = trust_demo_file
         self.action_l2 = action_l2
-        self.target_clip = target_clip
         self.bc_kwargs = dict(bc_kwargs or {})
-        self._target_clip_range: tuple[float, float] | None = None
-        self._target_clip_decided = False
-        self._normalized_upto = 0
         self._bc_pretrained = False
-        self._demo_origin: str | None = None
         self._check_hyperparameters()
         # DDPG-style single critic unless asked otherwise (set here, not in YAML: the zoo's Optuna converter
         # replaces policy_kwargs wholesale)
@@ -215,8 +193,8 @@ class DEX(TD3):
             raise ValueError(f"knn_support must be 'batch' or 'all', got {self.knn_support!r}")
         if self.knn_support == "batch" and self.expert_estimator == "knn" and self.k > self.demo_batch_size:
             raise ValueError(f"k = {self.k} is larger than the kNN support set (demo_batch_size = {self.demo_batch_size})")
-        if self.demo_batch_size < 1 or self.n_demos < 1:
-            raise ValueError(f"demo_batch_size and n_demos must be >= 1, got {self.demo_batch_size} and {self.n_demos}")
+        if self.demo_batch_size < 1:
+            raise ValueError(f"demo_batch_size must be >= 1, got {self.demo_batch_size}")
         if not isinstance(self.expert_estimator, str):
             if not isinstance(self.expert_estimator, ExpertEstimator):
                 raise TypeError("expert_estimator must be 'knn', 'bc' or an object with `uses_support` and `estimate()`")
@@ -224,10 +202,6 @@ class DEX(TD3):
             raise ValueError(f"expert_estimator must be 'knn', 'bc' or an ExpertEstimator, got {self.expert_estimator!r}")
         if self.action_l2 < 0:
             raise ValueError(f"action_l2 must be >= 0, got {self.action_l2}")
-        if self.target_clip not in ("auto", None):
-            low, high = self.target_clip  # type: ignore[misc]
-            if not low < high:
-                raise ValueError(f"target_clip must be (low, high) with low < high, got {self.target_clip}")
 
     @staticmethod
     def _validated_alpha(value: Any) -> float:
@@ -236,36 +210,8 @@ class DEX(TD3):
             raise ValueError(f"alpha must be a finite number >= 0, got {value!r}")
         return alpha
 
-    @staticmethod
-    def _warn_device(requested: th.device | str) -> None:
-        """SB3 falls back to the CPU silently when CUDA is missing: say so."""
-        if th.cuda.is_available():
-            return
-        if str(requested).startswith("cuda"):
-            logger.warning("DEX: device=%r was asked for but CUDA is not available; running on the CPU.", str(requested))
-        elif str(requested) == "auto" and not _said["cpu"]:
-            logger.info("DEX: no CUDA device found; running on the CPU.")
-            _said["cpu"] = True
-
     def _setup_model(self) -> None:
-        if self.replay_buffer_class is None and self.observation_space is not None:
-            is_goal_env = isinstance(self.observation_space, spaces.Dict) and "desired_goal" in self.observation_space.spaces
-            self.replay_buffer_class = DemoHerReplayBuffer if is_goal_env else DemoReplayBuffer
-        if self.replay_buffer_class is not None:
-            if issubclass(self.replay_buffer_class, HerReplayBuffer):
-                check_goal_space(self.observation_space)
-            if not hasattr(self.replay_buffer_class, "add_demonstrations"):
-                raise TypeError(
-                    f"DEX needs a replay buffer that holds demonstrations (DemoHerReplayBuffer or DemoReplayBuffer), "
-                    f"got {self.replay_buffer_class.__name__}"
-                )
-        # A HER buffer needs the env: without one (e.g. `DEX.load(path)` for prediction), defer it to `set_env`
-        deferred = self.env is None and self.replay_buffer is None
-        if deferred:
-            self.replay_buffer = _DEFERRED  # type: ignore[assignment]
         super()._setup_model()
-        if deferred:
-            self.replay_buffer = None  # type: ignore[assignment]
         self._setup_estimator()
 
     def _setup_estimator(self) -> None:
@@ -277,144 +223,10 @@ class DEX(TD3):
         else:
             self.expert = self.expert_estimator
 
-    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
-        super().set_env(env, force_reset)
-        if self.replay_buffer is None:
-            self.replay_buffer = self._make_replay_buffer()
-        elif isinstance(self.replay_buffer, HerReplayBuffer) and self.replay_buffer.env is None:
-            self.replay_buffer.set_env(self.env)  # type: ignore[arg-type]
-
-    def _make_replay_buffer(self) -> DemoHerReplayBuffer | DemoReplayBuffer:
-        kwargs = dict(self.replay_buffer_kwargs)
-        assert self.replay_buffer_class is not None
-        if issubclass(self.replay_buffer_class, HerReplayBuffer):
-            kwargs["env"] = self.env
-        return self.replay_buffer_class(  # type: ignore[return-value]
-            self.buffer_size,
-            self.observation_space,
-            self.action_space,
-            device=self.device,
-            n_envs=self.n_envs,
-            optimize_memory_usage=self.optimize_memory_usage,
-            **kwargs,
-        )
-
-    def _setup_learn(
-        self,
-        total_timesteps: int,
-        callback: MaybeCallback = None,
-        reset_num_timesteps: bool = True,
-        tb_log_name: str = "run",
-        progress_bar: bool = False,
-    ) -> tuple[int, Any]:
-        if self._vec_normalize_env is not None and bool(self.policy.normalizer.enabled):
-            self.policy.normalizer.enabled.fill_(False)
-            logger.info("DEX: the env is wrapped in VecNormalize, so the policy's own observation normaliser is off.")
-        self._ensure_demonstrations()
-        return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
-
-    # ------------------------------------------------------------------------------------ demonstrations
-    def add_demonstrations(self, demonstrations: DemoSource) -> None:
-        """Check ``demonstrations`` against the env's spaces and put them in the replay buffer's demo store.
-
-        Their observations also enter the normaliser's statistics (as in the reference).
-        """
-        demos = as_demonstrations(demonstrations, trusted=self.trust_demo_file)  # type: ignore[arg-type]
-        demos.check_spaces(self.observation_space, self.action_space)
-        if self.replay_buffer is None:
-            raise RuntimeError("DEX has no replay buffer yet: pass an env (DEX.load(path, env=env) or set_env) first")
-        self.replay_buffer.add_demonstrations(demos, scale_action=self.policy.scale_action)
-        vec_normalize = self._vec_normalize_env
-        for episode in demos:
-            self.policy.normalizer.update(episode.observations)
-            if vec_normalize is not None and vec_normalize.training and vec_normalize.norm_obs:
-                _update_vec_normalize(vec_normalize, episode.observations)
-
-    def _ensure_demonstrations(self) -> None:
-        if self.replay_buffer is not None and self.replay_buffer.n_demo_transitions > 0:
-            return
-        if self.demonstrations is not None:
-            self.add_demonstrations(self.demonstrations)
-            in_memory = not isinstance(self.demonstrations, (str, os.PathLike))
-            self._demo_origin = "in-memory episodes" if in_memory else os.fspath(self.demonstrations)  # type: ignore[arg-type]
-            logger.info(
-                "DEX: using %d demonstration transitions from %s.", self.replay_buffer.n_demo_transitions, self._demo_origin
-            )
-            return
-        if self._demo_origin == "in-memory episodes":
-            raise DemoError(
-                "this model was trained with in-memory demonstrations, which are not stored in the model file: pass them "
-                "again with model.add_demonstrations(episodes), or load the replay buffer saved with save_replay_buffer()"
-            )
-        self.add_demonstrations(self._collect_demonstrations())
-        self._demo_origin = "scripted expert"
-
-    def _collect_demonstrations(self) -> Demonstrations:
-        seed = self.demo_seed if self.demo_seed is not None else (self.seed if self.seed is not None else 0)
-        assert self.env is not None
-        spec = self.env.get_attr("spec", indices=[0])[0]
-        if spec is not None and spec.id in gym_registry:
-            kwargs = dict(spec.kwargs or {})
-            kwargs.pop("render_mode", None)
-            demos, path, collected = cached_demonstrations(
-                spec.id, self.n_demos, seed, kwargs, self.demo_cache_dir, progress_bar=self.verbose > 0
-            )
-            verb = "collected" if collected else "loaded cached"
-            logger.info(
-                "DEX: no demonstrations were given; %s %d episodes of the scripted expert of %s (seed %d): %s",
-                verb,
-                len(demos),
-                spec.id,
-                seed,
-                path,
-            )
-            return demos
-        base = self.env.unwrapped
-        if isinstance(base, DummyVecEnv):
-            logger.info(
-                "DEX: no demonstrations were given; collecting %d episodes with the env's scripted expert.", self.n_demos
-            )
-            return collect_demonstrations(base.envs[0], self.n_demos, seed=seed, progress_bar=self.verbose > 0)
-        raise DemoError(
-            "DEX needs demonstrations: pass demonstrations=<file or episodes>, or use a registered env with a scripted "
-            "expert (expert_action(obs)) so DEX can collect them itself"
-        )
-
     # ------------------------------------------------------------------------------------------ training
     def _current_alpha(self) -> float:
         value = self.alpha(self._current_progress_remaining) if callable(self.alpha) else self.alpha
         return self._validated_alpha(value)
-
-    def _update_normalizer(self) -> None:
-        """Add the observations stored since the last call to the statistics (once per ``train``, as the reference
-        updates its normaliser once per episode, before the gradient steps)."""
-        buffer = self.replay_buffer
-        n_new = (buffer.pos - self._normalized_upto) % buffer.buffer_size
-        if n_new:
-            rows = (self._normalized_upto + np.arange(n_new)) % buffer.buffer_size
-            obs = buffer.next_observations
-            if isinstance(obs, dict):
-                self.policy.normalizer.update({key: value[rows].reshape(-1, *value.shape[2:]) for key, value in obs.items()})
-            else:
-                self.policy.normalizer.update(obs[rows].reshape(-1, *obs.shape[2:]))
-        self._normalized_upto = buffer.pos
-
-    def _decide_target_clip(self) -> None:
-        if self.target_clip != "auto":
-            self._target_clip_range = self.target_clip  # type: ignore[assignment]
-        else:
-            rewards = [self.replay_buffer.rewards[: self.replay_buffer.size()].ravel()]
-            if self.replay_buffer.demo_store is not None:
-                rewards.append(self.replay_buffer.demo_store.rewards[: self.replay_buffer.demo_store.size()].ravel())
-            seen = np.unique(np.concatenate(rewards))
-            sparse = bool(np.isin(seen, (-1.0, 0.0)).all())
-            self._target_clip_range = (-5.0 / (1.0 - self.gamma), 0.0) if sparse else None
-            logger.info(
-                "DEX: rewards seen so far are %s, so the critic target is %s.",
-                "sparse in {-1, 0}" if sparse else f"not sparse (e.g. {seen[:5].tolist()})",
-                f"clipped to {self._target_clip_range}" if sparse else "not clipped",
-            )
-        self._target_clip_decided = True
 
     def _support(self, demo: DemoSamples) -> tuple[Support, Support]:
         """Estimator support sets in network-input space: (s_d, a_d) for the actor term, (s'_d, a'_d) for the target."""
@@ -441,8 +253,7 @@ class DEX(TD3):
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
         self._update_normalizer()
-        if not self._target_clip_decided:
-            self._decide_target_clip()
+        target_clip = self._critic_target_clip()
         is_bc = isinstance(self.expert, BCExpert)
         if is_bc and not self._bc_pretrained:
             self._pretrain_bc()
@@ -475,8 +286,8 @@ class DEX(TD3):
                 if guided and self.guidance == "both":
                     expert_next = self.expert.estimate(self.policy.state(replay_data.next_observations), *next_support)
                     target_q_values = target_q_values - alpha * action_distance(next_actions, expert_next).unsqueeze(1)
-                if self._target_clip_range is not None:
-                    target_q_values = target_q_values.clamp(*self._target_clip_range)
+                if target_clip is not None:
+                    target_q_values = target_q_values.clamp(*target_clip)
                 targets.append(target_q_values)
 
             current_q_values = self.critic(replay_data.observations, replay_data.actions)
@@ -544,30 +355,10 @@ class DEX(TD3):
 
     # ------------------------------------------------------------------------------------------ save/load
     def _excluded_save_params(self) -> list[str]:
-        excluded = [*super()._excluded_save_params(), "expert"]
-        if not isinstance(self.demonstrations, (str, os.PathLike, type(None))):
-            # in-memory episodes live in the replay buffer (save_replay_buffer), not in the model file
-            excluded.append("demonstrations")
-        return excluded
+        return [*super()._excluded_save_params(), "expert"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, variables = super()._get_torch_save_params()
         if self.expert_estimator == "bc":
             state_dicts = [*state_dicts, "expert", "expert.optimizer"]
         return state_dicts, variables
-
-
-def _update_vec_normalize(vec_normalize: VecNormalize, observations: np.ndarray | dict[str, np.ndarray]) -> None:
-    """Let VecNormalize's statistics see the demo states too (the reference includes demos in its statistics)."""
-    if isinstance(observations, dict):
-        for key in vec_normalize.norm_obs_keys:
-            vec_normalize.obs_rms[key].update(observations[key])  # type: ignore[index]
-    else:
-        vec_normalize.obs_rms.update(observations)  # type: ignore[union-attr]
-
-
-class _Deferred:
-    """Placeholder that keeps SB3 from building a HER buffer without an env (see ``DEX._setup_model``)."""
-
-
-_DEFERRED = _Deferred()
