@@ -1,0 +1,232 @@
+"""Benchmark cells (algorithm x task x seed x settings), the sweeps of the paper, and where results live.
+
+A cell is the unit of work: it trains one model and writes one small JSON result file named after the cell, so a
+sweep is resumable (finished cells are skipped) and can be spread over processes, sessions and machines that
+share the results folder. Claim files (created atomically with ``O_EXCL``) keep two runners from working on the
+same cell at the same time.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import socket
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+#: evaluation protocol of the paper: every 10k env steps, 20 deterministic episodes, success at the last step
+EVAL_EVERY = 10_000
+EVAL_EPISODES = 20
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One training run of the benchmark.
+
+    :param algo: algorithm preset name (see ``sb3_dex.baselines.PRESETS``)
+    :param task: gymnasium id
+    :param seed: seed of the model, the training env and the demonstrations
+    :param steps: env steps of training
+    :param n_demos: demonstration episodes (for methods that use them)
+    :param eval_every: env steps between evaluations
+    :param eval_episodes: deterministic evaluation episodes per evaluation
+    :param overrides: constructor arguments that override the preset (e.g. ``{"alpha": 1.0}``)
+    """
+
+    algo: str
+    task: str
+    seed: int
+    steps: int = 100_000
+    n_demos: int = 100
+    eval_every: int = EVAL_EVERY
+    eval_episodes: int = EVAL_EPISODES
+    overrides: tuple[tuple[str, Any], ...] = field(default_factory=tuple)
+
+    @property
+    def name(self) -> str:
+        """A file-name-safe identifier, unique per configuration."""
+        base = f"{self.algo}__{self.task}__seed{self.seed}__{self.steps}steps__{self.n_demos}demos"
+        if self.eval_every != EVAL_EVERY or self.eval_episodes != EVAL_EPISODES:
+            base += f"__eval{self.eval_every}x{self.eval_episodes}"
+        if self.overrides:
+            text = json.dumps(dict(self.overrides), sort_keys=True)
+            readable = "_".join(f"{k}{v}" for k, v in self.overrides)[:40]
+            base += f"__{readable}_{hashlib.sha256(text.encode()).hexdigest()[:6]}"
+        return "".join(c if c.isalnum() or c in "-_." else "_" for c in base)
+
+    def to_dict(self) -> dict[str, Any]:
+        data = asdict(self)
+        data["overrides"] = dict(self.overrides)
+        return data
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Cell:
+        return cls(**{**data, "overrides": tuple(sorted(dict(data.get("overrides", {})).items()))})
+
+
+def make_cells(
+    algos: Iterable[str],
+    tasks: Iterable[str],
+    seeds: Iterable[int],
+    steps: int = 100_000,
+    n_demos: Sequence[int] = (100,),
+    overrides: Sequence[dict[str, Any]] = ({},),
+    eval_every: int = EVAL_EVERY,
+    eval_episodes: int = EVAL_EPISODES,
+) -> list[Cell]:
+    """The cross product of the given axes, in a stable order (seed-major, so early results cover every task)."""
+    return [
+        Cell(algo, task, seed, steps, demos, eval_every, eval_episodes, tuple(sorted(override.items())))
+        for seed in seeds
+        for demos in n_demos
+        for override in overrides
+        for task in tasks
+        for algo in algos
+    ]
+
+
+# ------------------------------------------------------------------------------------------------ the sweeps
+PSM = ["NeedleReach-v0", "GauzeRetrieve-v0", "NeedlePick-v0", "PegTransfer-v0"]
+BIPSM = ["NeedleRegrasp-v0", "BiPegTransfer-v0"]
+ECM = ["ECMReach-v0", "MisOrient-v0", "StaticTrack-v0", "ActiveTrack-v0"]
+TASK_GROUPS = {"psm": PSM, "bipsm": BIPSM, "ecm": ECM, "all": ECM + PSM + BIPSM}
+DOMAIN_OF = {**{t: "ECM" for t in ECM}, **{t: "PSM" for t in PSM}, **{t: "Bi-PSM" for t in BIPSM}}
+
+CORE = ["dex", "ddpgbc", "td3"]
+OTHERS = ["ddpg", "sac", "bc", "vinn", "col", "sqil", "awac", "amp", "dex_ac", "dex_ra", "dex_bc"]
+
+#: named sweeps: (algos, tasks, seeds, extra make_cells keyword arguments)
+PRESETS: dict[str, tuple[list[str], list[str], list[int], dict[str, Any]]] = {
+    # Table I, in the order the results are published: (a), (b), (c), (d)
+    "shard-a": (CORE, PSM + BIPSM, [0, 1, 2], {}),
+    "shard-b": (CORE, ECM, [0, 1, 2], {}),
+    "shard-c": (OTHERS, ECM + PSM + BIPSM, [0, 1, 2], {}),
+    "shard-d": (CORE + OTHERS, ECM + PSM + BIPSM, [3, 4], {}),
+    # Table II: the number of demonstrations
+    "table2": (["dex"], ECM + PSM + BIPSM, [0, 1, 2], {"n_demos": (10, 25, 50, 75, 100)}),
+    # Fig. 4: the guidance weight and the number of neighbours
+    "alpha": (["dex"], PSM + BIPSM, [0, 1, 2], {"overrides": [{"alpha": a} for a in (0.0, 1.0, 5.0, 10.0, 20.0)]}),
+    "k": (["dex"], PSM + BIPSM, [0, 1, 2], {"overrides": [{"k": k} for k in (1, 3, 5, 7, 9)]}),
+}
+
+
+def preset_cells(name: str, steps: int = 100_000) -> list[Cell]:
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; choose from {sorted(PRESETS)}")
+    algos, tasks, seeds, extra = PRESETS[name]
+    return make_cells(algos, tasks, seeds, steps=steps, **extra)
+
+
+def parse_tasks(text: str) -> list[str]:
+    """``psm``, ``bipsm``, ``ecm``, ``all`` or comma-separated ids (groups may be mixed in)."""
+    tasks: list[str] = []
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        tasks.extend(TASK_GROUPS.get(part.lower(), [part]))
+    return list(dict.fromkeys(tasks))
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``0-4`` or ``0,2,5`` or a mix."""
+    seeds: list[int] = []
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        if "-" in part:
+            low, high = (int(x) for x in part.split("-", 1))
+            seeds.extend(range(low, high + 1))
+        else:
+            seeds.append(int(part))
+    return list(dict.fromkeys(seeds))
+
+
+# -------------------------------------------------------------------------------------------- results on disk
+def result_path(results: Path, cell: Cell) -> Path:
+    return results / f"{cell.name}.json"
+
+
+def load_result(path: Path) -> dict[str, Any] | None:
+    """A finished cell's record, or None if the file is missing or not a complete record."""
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return record if isinstance(record, dict) and "score" in record and "cell" in record else None
+
+
+def is_done(results: Path, cell: Cell) -> bool:
+    return load_result(result_path(results, cell)) is not None
+
+
+class Claim:
+    """An exclusive claim on a cell, as a file ``<results>/claims/<cell>.claim`` made with ``O_CREAT | O_EXCL``.
+
+    Works across machines that share the folder. A claim whose heartbeat is older than ``stale_after`` seconds
+    (its runner died) may be taken over.
+
+    :param results: the results folder
+    :param cell: the claimed cell
+    :param stale_after: seconds without heartbeat after which a claim counts as abandoned
+    """
+
+    def __init__(self, results: Path, cell: Cell, stale_after: float = 3600.0):
+        self.path = results / "claims" / f"{cell.name}.claim"
+        self.stale_after = stale_after
+        self.owner = f"{socket.gethostname()}:{os.getpid()}"
+
+    def acquire(self) -> bool:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+            except FileExistsError:
+                if not self._stale():
+                    return False
+                self._remove()
+                continue
+            with os.fdopen(fd, "w") as handle:
+                handle.write(self.owner)
+            return True
+        return False
+
+    def heartbeat(self) -> None:
+        if self.path.exists():
+            os.utime(self.path)
+
+    def release(self) -> None:
+        if self._owned():
+            self._remove()
+
+    def _stale(self) -> bool:
+        try:
+            owner = self.path.read_text()
+            age = time.time() - self.path.stat().st_mtime
+        except FileNotFoundError:
+            return True
+        host, _, pid = owner.partition(":")
+        if host == socket.gethostname() and pid.isdigit() and not _alive(int(pid)):
+            return True
+        return age > self.stale_after
+
+    def _owned(self) -> bool:
+        try:
+            return self.path.read_text() == self.owner
+        except OSError:
+            return False
+
+    def _remove(self) -> None:
+        try:
+            self.path.unlink()
+        except FileNotFoundError:
+            pass
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True

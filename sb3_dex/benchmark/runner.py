@@ -1,0 +1,187 @@
+"""Running a sweep of cells in parallel worker processes, resumably, on one or several machines.
+
+Every runner works through the same list: it skips cells whose result file exists, claims a cell before running
+it (see :class:`~sb3_dex.benchmark.cells.Claim`) and writes the result file when the cell is done. Several runners
+(on one machine or on many, sharing the results folder over a network file system) therefore split a sweep
+between them without talking to each other. With ``backend="ray"`` the cells run on a Ray cluster instead of local
+processes (``ray.util.multiprocessing.Pool``); the driver writes the result files.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import statistics
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any, TextIO
+
+from sb3_dex.benchmark.cells import Cell, Claim, is_done, load_result, result_path
+from sb3_dex.fileio import atomic_write_json
+
+HEARTBEAT_S = 300.0
+
+
+def _work(cell_data: dict[str, Any], results: str, demo_cache: str, gym_packages: Sequence[str]) -> dict[str, Any]:
+    """Worker entry point: one core per cell, the task package imported, the cell run."""
+    import torch as th
+
+    th.set_num_threads(1)
+    importlib.import_module("surgical_envs")
+    for module in gym_packages:
+        importlib.import_module(module)
+    from sb3_dex.benchmark.train import run_cell
+
+    return run_cell(Cell.from_dict(cell_data), Path(results), Path(demo_cache))
+
+
+class Progress:
+    """Cells done / running / left, with an ETA from the wall time of the cells finished so far."""
+
+    def __init__(self, total: int, already_done: int, jobs: int, stream: TextIO = sys.stdout):
+        self.total, self.done, self.jobs, self.stream = total, already_done, jobs, stream
+        self.running = 0
+        self.elsewhere = 0
+        self.durations: list[float] = []
+        self.start = time.time()
+
+    def line(self) -> str:
+        left = self.total - self.done - self.running - self.elsewhere
+        if self.durations:
+            eta = statistics.median(self.durations) * (left + self.running / 2) / max(self.jobs, 1)
+            eta_text = f"ETA {int(eta // 3600)}h{int(eta % 3600 // 60):02d}m"
+        else:
+            eta_text = "ETA unknown"
+        elsewhere = f" | claimed elsewhere {self.elsewhere}" if self.elsewhere else ""
+        return f"[done {self.done}/{self.total} | running {self.running}{elsewhere} | left {left} | {eta_text}]"
+
+    def say(self, message: str) -> None:
+        print(f"{time.strftime('%H:%M:%S')} {self.line()} {message}", file=self.stream, flush=True)
+
+
+def run_sweep(
+    cells: Sequence[Cell],
+    results: Path,
+    jobs: int = 2,
+    backend: str = "local",
+    demo_cache: Path | None = None,
+    gym_packages: Sequence[str] = (),
+    stream: TextIO = sys.stdout,
+) -> list[dict[str, Any]]:
+    """Run every cell of ``cells`` that has no result yet; return the records of the cells run now."""
+    results.mkdir(parents=True, exist_ok=True)
+    demo_cache = demo_cache or results / "demos"
+    todo = [cell for cell in cells if not is_done(results, cell)]
+    progress = Progress(len(cells), len(cells) - len(todo), jobs, stream)
+    progress.say(f"starting {len(todo)} cells with {jobs} {backend} workers, results in {results}")
+    if backend == "ray":
+        return _run_ray(todo, results, jobs, demo_cache, gym_packages, progress)
+    if backend != "local":
+        raise ValueError(f"backend must be 'local' or 'ray', got {backend!r}")
+
+    records: list[dict[str, Any]] = []
+    running: dict[Future, tuple[Cell, Claim, float]] = {}
+    pending = list(todo)
+    stop = threading.Event()
+    heart = threading.Thread(target=_heartbeats, args=(running, stop), daemon=True)
+    heart.start()
+    context = get_context("spawn")
+    try:
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=context, max_tasks_per_child=1) as pool:
+            while pending or running:
+                while pending and len(running) < jobs:
+                    cell = pending.pop(0)
+                    claim = Claim(results, cell)
+                    if is_done(results, cell):
+                        progress.done += 1
+                        continue
+                    if not claim.acquire():
+                        progress.elsewhere += 1
+                        progress.say(f"skipped {cell.name}: another runner has claimed it")
+                        continue
+                    future = pool.submit(_work, cell.to_dict(), str(results), str(demo_cache), tuple(gym_packages))
+                    running[future] = (cell, claim, time.time())
+                    progress.running = len(running)
+                    progress.say(f"started {cell.name}")
+                if not running:
+                    break
+                finished, _ = wait(list(running), return_when=FIRST_COMPLETED)
+                for future in finished:
+                    cell, claim, began = running.pop(future)
+                    progress.running = len(running)
+                    try:
+                        record = future.result()
+                    except Exception as exc:  # a failed cell must not stop the sweep; it is retried on the next run
+                        _write_failure(results, cell, exc)
+                        progress.say(f"FAILED {cell.name}: {type(exc).__name__}: {exc}")
+                    else:
+                        records.append(record)
+                        progress.done += 1
+                        progress.durations.append(time.time() - began)
+                        progress.say(
+                            f"finished {cell.name}: score {record['score']:.3f} in {record['wall_time_s'] / 60:.1f} min"
+                        )
+                    finally:
+                        claim.release()
+    finally:
+        stop.set()
+        for _, claim, _ in running.values():
+            claim.release()
+    progress.say("sweep finished" if progress.done == progress.total else "runner stopped; run again to resume")
+    return records
+
+
+def _heartbeats(running: dict[Future, tuple[Cell, Claim, float]], stop: threading.Event) -> None:
+    while not stop.wait(HEARTBEAT_S):
+        for _, claim, _ in list(running.values()):
+            claim.heartbeat()
+
+
+def _write_failure(results: Path, cell: Cell, exc: BaseException) -> None:
+    atomic_write_json(
+        results / "failures" / f"{cell.name}.json", {"cell": cell.to_dict(), "error": f"{type(exc).__name__}: {exc}"}
+    )
+
+
+def _run_ray(
+    todo: Sequence[Cell], results: Path, jobs: int, demo_cache: Path, gym_packages: Sequence[str], progress: Progress
+) -> list[dict[str, Any]]:
+    try:
+        from ray.util.multiprocessing import Pool
+    except ImportError as exc:
+        raise RuntimeError("backend='ray' needs Ray: pip install 'ray[default]' (and `ray start` on every machine)") from exc
+    records = []
+    with Pool(processes=jobs) as pool:
+        args = [(cell.to_dict(), str(results), str(demo_cache), tuple(gym_packages)) for cell in todo]
+        for cell, record in zip(todo, pool.starmap(_work, args), strict=True):
+            # the workers may not share this folder: the driver keeps its own copy of every result
+            if load_result(result_path(results, cell)) is None:
+                atomic_write_json(result_path(results, cell), record)
+            records.append(record)
+            progress.done += 1
+            progress.say(f"finished {cell.name}: score {record['score']:.3f}")
+    return records
+
+
+def status(cells: Sequence[Cell], results: Path) -> dict[str, list[str]]:
+    """Which cells are done, claimed by a runner, failed, or still to do."""
+    out: dict[str, list[str]] = {"done": [], "running": [], "failed": [], "todo": []}
+    for cell in cells:
+        if is_done(results, cell):
+            out["done"].append(cell.name)
+        elif (results / "claims" / f"{cell.name}.claim").exists():
+            out["running"].append(cell.name)
+        elif (results / "failures" / f"{cell.name}.json").exists():
+            out["failed"].append(cell.name)
+        else:
+            out["todo"].append(cell.name)
+    return out
+
+
+def cpu_count() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)

@@ -1,0 +1,175 @@
+"""Running one benchmark cell: train, evaluate on a separate env every ``eval_every`` steps, write the result.
+
+Evaluation follows the paper: deterministic actions, ``eval_episodes`` episodes of a separate env, the score of
+an episode is ``info["is_success"]`` at its last step (tasks that report no success flag, i.e. ActiveTrack, are
+scored by their mean per-step reward). A cell checkpoints its model and replay buffer at every evaluation, so a
+killed cell resumes from its last evaluation instead of starting over.
+"""
+
+from __future__ import annotations
+
+import inspect
+import json
+import platform
+import shutil
+import socket
+import subprocess
+import time
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+
+from sb3_dex.benchmark.cells import Cell, result_path
+from sb3_dex.fileio import atomic_save, atomic_write_json
+
+
+def resolve_algorithm(name: str) -> tuple[type[BaseAlgorithm], dict[str, Any]]:
+    """The class and constructor arguments of an algorithm preset."""
+    from sb3_dex.baselines import PRESETS
+
+    if name not in PRESETS:
+        raise ValueError(f"unknown algorithm {name!r}; choose from {sorted(PRESETS)}")
+    cls, kwargs = PRESETS[name]
+    return cls, dict(kwargs)
+
+
+def evaluate(model: Any, env: gym.Env, episodes: int, seed: int) -> float:
+    """Mean last-step success over ``episodes`` deterministic episodes (mean per-step reward if no success flag)."""
+    scores = []
+    for episode in range(episodes):
+        obs, info = env.reset(seed=seed + episode)
+        rewards = []
+        done = False
+        while not done:
+            action, _ = model.predict(obs, deterministic=True)
+            obs, reward, terminated, truncated, info = env.step(action)
+            rewards.append(float(reward))
+            done = terminated or truncated
+        scores.append(float(info["is_success"]) if "is_success" in info else float(np.mean(rewards)))
+    return float(np.mean(scores))
+
+
+class _Evaluation(BaseCallback):
+    """Evaluate (and checkpoint) every ``every`` env steps."""
+
+    def __init__(self, cell: Cell, eval_env: gym.Env, curve: list[list[float]], checkpoint: Any):
+        super().__init__()
+        self.cell, self.eval_env, self.curve, self.checkpoint = cell, eval_env, curve, checkpoint
+        self.next_eval = (curve[-1][0] if curve else 0) + cell.eval_every
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self.next_eval:
+            self.curve.append(
+                [self.num_timesteps, evaluate(self.model, self.eval_env, self.cell.eval_episodes, _eval_seed(self.cell))]
+            )
+            self.next_eval += self.cell.eval_every
+            self.checkpoint(self.model, self.curve)
+        return True
+
+
+def _eval_seed(cell: Cell) -> int:
+    return 1_000_000 + 1000 * cell.seed
+
+
+def build_model(cell: Cell, env: gym.Env, demo_cache: Path | None) -> BaseAlgorithm:
+    cls, kwargs = resolve_algorithm(cell.algo)
+    kwargs.update(dict(cell.overrides))
+    accepted = inspect.signature(cls.__init__).parameters
+    if "n_demos" in accepted:
+        kwargs.setdefault("n_demos", cell.n_demos)
+        kwargs.setdefault("demo_seed", cell.seed)
+        if demo_cache is not None:
+            kwargs.setdefault("demo_cache_dir", str(demo_cache))
+    if "buffer_size" in accepted:
+        kwargs.setdefault("buffer_size", max(cell.steps, 1000))
+    policy = kwargs.pop("policy", "MultiInputPolicy" if isinstance(env.observation_space, gym.spaces.Dict) else "MlpPolicy")
+    return cls(policy, env, seed=cell.seed, verbose=0, device="cpu", **kwargs)
+
+
+def run_cell(cell: Cell, results: Path, demo_cache: Path | None = None) -> dict[str, Any]:
+    """Train and evaluate ``cell``; write ``<results>/<cell>.json`` atomically and return the record."""
+    started = time.time()
+    partial = results / "partial" / cell.name
+    progress_file = partial / "progress.json"
+    env, eval_env = gym.make(cell.task), gym.make(cell.task)
+    curve: list[list[float]] = []
+    elapsed_before = 0.0
+    try:
+        model = build_model(cell, env, demo_cache)
+        if progress_file.exists() and (partial / "model.zip").exists():
+            progress = json.loads(progress_file.read_text())
+            curve, elapsed_before = progress["curve"], progress["wall_time_s"]
+            model = type(model).load(partial / "model.zip", env=env, device="cpu")
+            if isinstance(model, OffPolicyAlgorithm) and (partial / "replay_buffer.pkl").exists():
+                model.load_replay_buffer(partial / "replay_buffer.pkl")
+
+        def checkpoint(trained: BaseAlgorithm, points: list[list[float]]) -> None:
+            atomic_save(partial / "model.zip", trained.save)
+            if isinstance(trained, OffPolicyAlgorithm) and trained.replay_buffer is not None:
+                atomic_save(partial / "replay_buffer.pkl", trained.save_replay_buffer)
+            atomic_write_json(progress_file, {"curve": points, "wall_time_s": elapsed_before + time.time() - started})
+
+        remaining = cell.steps - (int(curve[-1][0]) if curve else 0)
+        if remaining > 0:
+            model.learn(remaining, callback=_Evaluation(cell, eval_env, curve, checkpoint), reset_num_timesteps=not curve)
+        if not curve or curve[-1][0] < cell.steps:
+            curve.append([cell.steps, evaluate(model, eval_env, cell.eval_episodes, _eval_seed(cell))])
+    finally:
+        env.close()
+        eval_env.close()
+    record = {
+        "cell": cell.to_dict(),
+        "score": curve[-1][1],
+        "curve": curve,
+        "wall_time_s": round(elapsed_before + time.time() - started, 1),
+        "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "host": {
+            "name": socket.gethostname(),
+            "platform": platform.platform(),
+            "cpus": _cpus(),
+            "torch_threads": th.get_num_threads(),
+        },
+        "git_revision": git_revision(),
+        "versions": package_versions(),
+    }
+    atomic_write_json(result_path(results, cell), record)
+    shutil.rmtree(partial, ignore_errors=True)
+    return record
+
+
+def package_versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for name in ("sb3-dex", "stable-baselines3", "torch", "gymnasium", "pybullet", "numpy"):
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            continue
+    return out
+
+
+def git_revision() -> str | None:
+    """The commit of the source checkout the code runs from (None for an installed wheel outside a checkout)."""
+    source = Path(__file__).resolve().parent
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=source, capture_output=True, text=True, timeout=10)
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"], cwd=source, capture_output=True, text=True, timeout=10
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if head.returncode != 0:
+        return None
+    return head.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+
+
+def _cpus() -> int:
+    import os
+
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
