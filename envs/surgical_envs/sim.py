@@ -72,12 +72,17 @@ class Simulation:
         view: list[float] | tuple[float, ...],
         projection: list[float] | tuple[float, ...],
         segmentation: bool = False,
+        shadow: bool = False,
+        light_direction: tuple[float, float, float] | None = None,
     ) -> tuple[np.ndarray, np.ndarray | None]:
         """Render with the CPU TinyRenderer (no display, EGL or GPU needed).
 
+        :param shadow: cast shadows (a second render pass)
+        :param light_direction: direction towards the light (PyBullet's default light if ``None``)
         :return: RGB image ``(height, width, 3)`` uint8 and, if asked, the segmentation mask ``(height, width)`` of body ids
         """
         flags = 0 if segmentation else pb.ER_NO_SEGMENTATION_MASK
+        light = {} if light_direction is None else {"lightDirection": list(light_direction)}
         _, _, rgba, _, seg = pb.getCameraImage(
             width,
             height,
@@ -85,7 +90,9 @@ class Simulation:
             projectionMatrix=projection,
             renderer=pb.ER_TINY_RENDERER,
             flags=flags,
+            shadow=int(shadow),
             physicsClientId=self.client,
+            **light,
         )
         rgb = np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[..., :3]
         mask = np.asarray(seg, dtype=np.int32).reshape(height, width) if segmentation else None
