@@ -55,8 +55,8 @@ class MisOrient(ECMEnv, SurgicalGoalEnv):
     * Achieved goal (1): misorientation w.r.t. the camera at zero joints (rad, see :func:`misorientation`);
       desired goal 0. Reward ``success - 1`` with success ``|achieved| < 0.01`` rad; 50 steps per episode.
     * Expert: ``a = clip(0.3 * m / 3 deg, -1, 1)``. SurRoL's ``0.3 * clip(m / 3 deg, -1, 1)`` is the same within 3 deg
-      but caps the roll speed at 0.9 deg per step, so starts beyond about 40 deg cannot finish in 50 steps (about 10 %
-      of them fail); here the cap is the full action, i.e. up to 2.8 deg per step.
+      but caps the roll speed at 0.9 deg per step, so starts beyond about 40 deg cannot finish in 50 steps (12 % of
+      200 seeded episodes fail); here the cap is the full action, i.e. up to 2.8 deg per step.
 
     :param render_mode: ``None``, ``"rgb_array"`` (the picture shows the endoscope view on the right) or ``"human"``
     """

@@ -22,10 +22,10 @@ class StaticTrack(TrackingEnv, SurgicalGoalEnv):
     * Observation (10): see :class:`~surgical_envs.ecm.env.TrackingEnv`.
     * Achieved goal (3): ``(c_x, c_y, w_z)``; desired goal ``(0, 0, 0)``. Reward ``success - 1``; 50 steps.
     * Expert: visual servo with dead zone ``|h| < 1`` and output scale 0.8 (SurRoL's), and gain 0.25 instead of
-      SurRoL's 0.5. The gain only matters within about 2 px of the centre, where the action is not saturated; there
-      0.5 makes the loop gain about 2 (each step overshoots by as much as the error), so the centroid settles into a
-      two-step oscillation of 0.01-0.015 and about one episode in eight ends just outside the 0.01 threshold. With
-      0.25 the final approach is deadbeat; the saturated approach before it is unchanged.
+      SurRoL's 0.5. The gain only matters within a few pixels of the centre, where the action is not saturated; there
+      0.5 makes the loop gain about 2 (each step overshoots by as much as the error), so the centroid can settle into a
+      two-step oscillation of amplitude 0.01-0.015 and 7 % of episodes (200 seeded resets) end just outside the 0.01
+      threshold. With 0.25 the final approach is deadbeat; the saturated approach before it is unchanged.
 
     Success. SurRoL defines a 0.01 threshold for the orientation term but its test compares ``w_z`` with itself, so
     only the centroid counts: success ``|c - g_xy| < 0.01`` (the default here, to keep results comparable). With
