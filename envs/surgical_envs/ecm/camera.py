@@ -103,7 +103,7 @@ class Endoscope:
         mask, view = self.target_mask(joints, cubes)
         count = int(np.count_nonzero(mask))
         if count == 0:
-            return False, self.project(view, cubes.positions()[0])
+            return False, self.project(view, self.sim.base_pose(cubes.target)[0])
         u = float(mask.sum(axis=0) @ _COLUMNS) / count
         v = float(mask.sum(axis=1) @ _ROWS) / count
         return True, np.array([(u - WIDTH / 2) / (WIDTH / 2), (v - HEIGHT / 2) / (HEIGHT / 2)])

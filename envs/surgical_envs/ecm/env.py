@@ -131,11 +131,11 @@ class ECMEnv(SurgicalEnv):
         view, projection = self._camera()
         hidden = self.hideable.show_all()
         rgb, _ = self.sim.render(width, height, view, projection)
+        if self.picture_with_endoscope:
+            endoscope, _ = self.endoscope.render(self.ecm.joints(), size=height, shadow=True)
+            rgb = np.concatenate([rgb, endoscope], axis=1)
         self.hideable.hide(hidden)
-        if not self.picture_with_endoscope:
-            return rgb
-        endoscope, _ = self.endoscope.render(self.ecm.joints(), size=height, shadow=True)
-        return np.concatenate([rgb, endoscope], axis=1)
+        return rgb
 
 
 class TrackingEnv(ECMEnv):

@@ -29,7 +29,7 @@ class ActiveTrack(TrackingEnv):
       target leaves the view: ``c_x`` outside (-1.2, 1.1) or ``c_y`` outside (-1.1, 1.1).
     * Expert: visual servo with SurRoL's gain 0.5, dead zone ``|h| < 8`` and no output scaling.
     * There is no success flag (``info`` has no ``is_success``). Expert demonstrations are therefore collected for a
-      fixed length (the 500 steps of an episode, :attr:`demo_length`) rather than filtered on success; ``info``
+      fixed length (the episode length, 500 steps) rather than filtered on success; ``info``
       carries ``achieved_goal`` (the centroid, as in SurRoL), ``in_view``, ``tracking_error`` (``|c|``) and
       ``target_lost`` (the episode ended because the target left the view: a collector should drop such episodes).
 
@@ -44,8 +44,6 @@ class ActiveTrack(TrackingEnv):
     servo_dead_zone: ClassVar[float] = 8.0
     servo_scale: ClassVar[float] = 1.0
     start_joints: ClassVar[tuple[float, float, float, float]] = (0.0, 0.0, 0.02, 0.0)
-    #: steps of a fixed-length expert demonstration (the episode length)
-    demo_length: ClassVar[int] = 500
     #: pivot substeps per env step (one path sample each)
     path_substeps: ClassVar[int] = 10
     path_x: ClassVar[tuple[float, float]] = (-0.3, 0.6)
