@@ -3,6 +3,7 @@
 import numpy as np
 import pybullet as pb
 import pytest
+
 from surgical_envs.ecm import kinematics as kin
 from surgical_envs.ecm.arm import ECM, EEF_LINK, TIP_DISTANCE, TIP_LINK
 from surgical_envs.sim import Simulation
