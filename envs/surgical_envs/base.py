@@ -69,6 +69,10 @@ class SurgicalEnv(gym.Env):
         """Reward, termination and info for the observation that ``step`` just made."""
         raise NotImplementedError
 
+    def _truncated(self) -> bool:
+        """Whether the env itself cut the episode short (e.g. after recovering from a physics failure)."""
+        return False
+
     def _camera(self) -> tuple[list[float], list[float]]:
         """View and projection matrices of the third-person camera used by :meth:`render`."""
         raise NotImplementedError
@@ -96,7 +100,7 @@ class SurgicalEnv(gym.Env):
         self._after_physics()
         obs = self._get_obs()
         reward, terminated, info = self._step_result(obs)
-        return obs, reward, terminated, False, info
+        return obs, reward, terminated, self._truncated(), info
 
     def _check_action(self, action: Any) -> np.ndarray:
         """Reject malformed actions with a clear message; clip in-range ones as SurRoL does."""
