@@ -28,10 +28,15 @@ class Simulation:
     def __init__(self, gui: bool = False):
         self.client = pb.connect(pb.GUI if gui else pb.DIRECT)
         if self.client < 0:
-            raise RuntimeError("PyBullet could not start a physics server" + (" with a GUI (is a display available?)" if gui else ""))
+            where = " with a GUI (is a display available?)" if gui else ""
+            raise RuntimeError("PyBullet could not start a physics server" + where)
         self.gui = gui
         self._kw = {"physicsClientId": self.client}
         pb.setTimeStep(TIME_STEP, **self._kw)
+        self._substeps = 1
+        # sort Bullet's contact pairs: the solver then sees contacts in the same order whatever happened in earlier
+        # episodes, so a reused world replays a seed exactly like a fresh one
+        pb.setPhysicsEngineParameter(deterministicOverlappingPairs=1, **self._kw)
         pb.setGravity(0, 0, -9.81, **self._kw)
         if gui:
             pb.configureDebugVisualizer(pb.COV_ENABLE_GUI, 0, **self._kw)
@@ -45,9 +50,16 @@ class Simulation:
         return fn(*args, **kwargs, physicsClientId=self.client)
 
     def step(self, n: int) -> None:
-        """Advance the physics by ``n`` steps of :data:`TIME_STEP`."""
-        for _ in range(n):
-            pb.stepSimulation(physicsClientId=self.client)
+        """Advance the physics by ``n`` steps of :data:`TIME_STEP`.
+
+        One ``stepSimulation`` call does all ``n`` steps (PyBullet's ``numSubSteps``), which gives the same result as
+        ``n`` calls of one step (motor targets and external forces are constant within a call either way) without
+        ``n`` round trips through Python.
+        """
+        if n != self._substeps:
+            pb.setPhysicsEngineParameter(fixedTimeStep=n * TIME_STEP, numSubSteps=n, physicsClientId=self.client)
+            self._substeps = n
+        pb.stepSimulation(physicsClientId=self.client)
 
     def base_pose(self, body: int) -> tuple[np.ndarray, np.ndarray]:
         """World position and quaternion (x, y, z, w) of a body's base (its centre of mass, as in SurRoL)."""

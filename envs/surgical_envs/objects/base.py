@@ -262,9 +262,21 @@ class RigidObject:
     def place(self, position: np.ndarray, orientation: Quat) -> None:
         """Put the object frame (not the COM) at a world pose, at rest and awake."""
         com_pos, _ = pb.multiplyTransforms(list(position), list(orientation), self.com.tolist(), list(_IDENTITY))
-        pb.resetBasePositionAndOrientation(self.body, com_pos, list(orientation), **self._kw)
+        self.set_com_pose(com_pos, orientation)
+
+    def set_com_pose(self, position: tuple[float, ...] | list[float], orientation: tuple[float, ...]) -> None:
+        """Put the centre of mass at a world pose, at rest and awake."""
+        pb.resetBasePositionAndOrientation(self.body, list(position), list(orientation), **self._kw)
         pb.resetBaseVelocity(self.body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], **self._kw)
         pb.changeDynamics(self.body, -1, activationState=pb.ACTIVATION_STATE_WAKE_UP, **self._kw)
+
+    def sleep(self) -> None:
+        """Deactivate the object (Bullet sleeping): it costs nothing until an awake body touches it.
+
+        Called once the object has settled at reset; Bullet would put it to sleep by itself after two seconds at
+        rest, and wakes it up on contact with an awake body (a finger, a carried object) or a constraint.
+        """
+        pb.changeDynamics(self.body, -1, activationState=pb.ACTIVATION_STATE_SLEEP, **self._kw)
 
     def com_pose(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
         """World position of the centre of mass (PyBullet's base position) and the orientation."""

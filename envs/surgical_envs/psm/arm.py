@@ -145,7 +145,7 @@ class Psm:
             baseVisualShapeIndex=base_vis,
             basePosition=self.base_pos.tolist(),
             baseOrientation=_quat(self.base_rot),
-            linkMasses=[1.0, 1.0, 0.5, 0.2, 0.05, 0.05, 0.02, 0.02],
+            linkMasses=[10.0, 10.0, 5.0, 2.0, 0.5, 0.5, 0.02, 0.02],
             linkCollisionShapeIndices=[*inertia[:3], roll_col, clevis_col, inertia[3], fingers[0][0], fingers[1][0]],
             linkVisualShapeIndices=[yaw_vis, pitch_vis, ins_vis, roll_vis, clevis_vis, yaw_link_vis, *(f[1] for f in fingers)],
             linkPositions=link_pos,

@@ -116,11 +116,8 @@ class PsmEnv(SurgicalGoalEnv):
         self._view = pb.computeViewMatrixFromYawPitchRoll(eye, dist, yaw, pitch, 0.0, 2)
         w, h = self.render_size
         self._projection = pb.computeProjectionMatrixFOV(45.0, w / h, 0.1, 20.0)
-        # world state at construction: every reset starts from it, so contact caches and solver warm starts do not
-        # carry over from one episode to the next
-        self._built_state = self.sim.call(pb.saveState)
-        self._episode_state: int | None = None
         self._initial_q: list[np.ndarray] = []
+        self._settled: list[tuple[tuple[float, ...], tuple[float, ...]]] = []
         self._safe = True
 
     # ---------------------------------------------------------------------------------------------------- scene
@@ -159,7 +156,6 @@ class PsmEnv(SurgicalGoalEnv):
     def _reset_task(self) -> None:
         if self.grasp is not None:
             self.grasp.reset()
-        self.sim.call(pb.restoreState, self._built_state)
         self._initial_q = []
         for i, arm in enumerate(self.arms):
             q = arm.ik(self._initial_eef(i), tool_down(math.pi / 2))
@@ -168,9 +164,9 @@ class PsmEnv(SurgicalGoalEnv):
         self._reset_arms()
         self._place_objects()
         self.sim.step(SETTLE_STEPS)
-        if self._episode_state is not None:
-            self.sim.call(pb.removeState, self._episode_state)
-        self._episode_state = self.sim.call(pb.saveState)
+        for obj in self.objects:
+            obj.sleep()
+        self._settled = [obj.com_pose() for obj in self.objects]
         self._after_settle()
         self.goal = self._sample_goal()
         self.marker.place(self.goal)
@@ -242,10 +238,16 @@ class PsmEnv(SurgicalGoalEnv):
             arm.reset_joints(q, 0.0 if self.block_gripper else JAW_OPEN)
 
     def _recover(self) -> None:
-        """A physics blow-up (non-finite state): go back to the settled start of the episode and end it (truncated)."""
+        """A physics blow-up (non-finite state): put arms and objects back where the episode started, end it.
+
+        The step that found the failure returns a finite observation, ``truncated=True`` and
+        ``info["physics_failure"] = True``; stepping on continues from the restored scene.
+        """
         if self.grasp is not None:
             self.grasp.reset()
-        self.sim.call(pb.restoreState, self._episode_state)
+        for obj, (pos, orn) in zip(self.objects, self._settled, strict=True):
+            obj.set_com_pose(pos, orn)
+            obj.sleep()
         self._reset_arms()
         for arm in self.arms:
             arm.read()

@@ -52,16 +52,15 @@ class PegTransfer(PsmEnv):
         start_pegs = 6 + rng.permutation(6)
         target = int(rng.integers(self.N_BLOCKS))
         # the target block becomes the observed, graspable object
-        self.blocks[0], self.blocks[target] = self.blocks[target], self.blocks[0]
-        self.obj = self.blocks[0]
+        self.obj = self.blocks[target]
         if self.grasp is not None:
             self.grasp.body = self.obj.body
         for i, block in enumerate(self.blocks):
-            block.set_color(TARGET_COLOR if i == 0 else BLOCK_COLOR)
+            block.set_color(TARGET_COLOR if i == target else BLOCK_COLOR)
             yaw = rng.uniform(-math.pi / 6, math.pi / 6)
             pos = self.board.peg_position(int(start_pegs[i])) + np.array([0.0, 0.0, 0.03])
             block.place(pos, pb.getQuaternionFromEuler((0.0, 0.0, yaw)))
-        self._start_peg = self.board.peg_position(int(start_pegs[0]))
+        self._start_peg = self.board.peg_position(int(start_pegs[target]))
 
     def _sample_goal(self) -> np.ndarray:
         return self.board.peg_position(int(self._goal_pegs[0]))
