@@ -17,6 +17,7 @@ import math
 
 import numpy as np
 import pybullet as pb
+
 from surgical_envs.psm import kinematics
 from surgical_envs.sim import Simulation
 
@@ -51,6 +52,8 @@ class Psm:
     EEF_LINK = 5
     FINGERS = (6, 7)
     ARM_JOINTS = (0, 1, 2, 3, 4, 5)
+    #: links with collision geometry: tool shaft, wrist-pitch clevis, fingers
+    COLLIDING_LINKS = (3, 4, 6, 7)
     #: links that SurRoL gives no collision geometry (their boxes only carry inertia)
     MASS_ONLY_LINKS = (0, 1, 2, 5)
 
@@ -124,7 +127,7 @@ class Psm:
             col_box((0.02, 0.02, 0.17), (0.0, 0.0, 0.28)),
             col_box((0.015, 0.2, 0.015), (-0.06, 0.25, 0.0)),
             col_box((0.03, 0.03, 0.04), (0.0, 0.0, -0.02)),
-            col_box((0.002, 0.002, 0.002), (0.0, 0.0, 0.0)),
+            col_box((0.03, 0.03, 0.03), (0.0, 0.0, 0.0)),
         ]
         frames = kinematics.JOINT_FRAMES
         link_pos = [
@@ -159,6 +162,16 @@ class Psm:
         for link in self.MASS_ONLY_LINKS:
             sim.call(pb.setCollisionFilterGroupMask, body, link, 0, 0)
         return body
+
+    def ignore_collisions_with(self, body: int) -> None:
+        """Let the tool links pass through a static body.
+
+        Used for the fixtures (table, tray, pad, peg board, ground): the arm's position motors (PyBullet's default
+        force, 1e5) always win against a fixture, in SurRoL too, so the jaw reaches the same poses either way; the
+        contact only adds a solver fight that costs several normal steps and throws the fingers about.
+        """
+        for link in self.COLLIDING_LINKS:
+            pb.setCollisionFilterPair(self.body, body, link, -1, 0, **self._kw)
 
     # ----------------------------------------------------------------------------------------------- kinematics
     def ik(self, position: np.ndarray, rotation: np.ndarray) -> np.ndarray | None:

@@ -30,8 +30,9 @@ from typing import Any, ClassVar
 import numpy as np
 import pybullet as pb
 from gymnasium import spaces
+
 from surgical_envs.base import SurgicalGoalEnv
-from surgical_envs.objects import Marker, Plane, RigidObject, Table
+from surgical_envs.objects import Fixture, Marker, Plane, RigidObject, Table
 from surgical_envs.psm.arm import JAW_OPEN, Psm
 from surgical_envs.psm.expert import WaypointExpert
 from surgical_envs.psm.grasp import Grasp
@@ -134,8 +135,14 @@ class PsmEnv(SurgicalGoalEnv):
         self.obj: RigidObject | None = None
         self.objects: list[RigidObject] = []
         self._build_objects()
+        self.fixtures = [self.plane.body, self.table.body] + [
+            f.body for f in vars(self).values() if isinstance(f, Fixture) and f is not self.table
+        ]
         self.grasp = Grasp(self.sim, self.arms, self.obj.body) if self.obj is not None and not self.block_gripper else None
         self.expert = self._make_expert()
+        for arm in self.arms:
+            for fixture in self.fixtures:
+                arm.ignore_collisions_with(fixture)
 
     def _build_objects(self) -> None:
         """Create the task's fixtures and objects once: list the dynamic ones in ``self.objects`` and set ``self.obj``
@@ -228,9 +235,9 @@ class PsmEnv(SurgicalGoalEnv):
         """Read the arms and check that the simulation is still finite (see :meth:`_recover`)."""
         for arm in self.arms:
             arm.read()
-        finite = all(np.all(np.isfinite(arm.eef_pos)) for arm in self.arms)
-        finite &= all(np.all(np.isfinite(obj.com_pose()[0])) for obj in self.objects)
-        if not finite:
+        # a sum is finite only if every term is
+        total = sum(float(arm.eef_pos.sum()) for arm in self.arms) + sum(sum(obj.com_pose()[0]) for obj in self.objects)
+        if not math.isfinite(total):
             self._recover()
 
     def _reset_arms(self) -> None:

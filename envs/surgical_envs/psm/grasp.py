@@ -17,6 +17,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 import pybullet as pb
+
 from surgical_envs.psm.arm import Psm
 from surgical_envs.sim import Simulation
 

@@ -78,39 +78,58 @@ def forward(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def inverse(pos: np.ndarray, rot: np.ndarray) -> np.ndarray | None:
     """Joint values that put the EEF at a pose given in the RCM frame.
 
-    Angles are wrapped to (-pi, pi] as the dVRK software does.
+    Angles are wrapped to (-pi, pi] as the dVRK software does. Written with scalar arithmetic: it runs every step,
+    and numpy's per-call overhead on 3-vectors would dominate.
 
     :param pos: EEF position (3,) in metres
     :param rot: EEF rotation matrix (3, 3)
     :return: the six joint values, or ``None`` when the pose is degenerate (EEF on the yaw axis through the RCM)
     """
-    yaw_axis = rot[:, 2]
-    # the wrist-pitch link points from the wrist centre to the EEF, perpendicular to the yaw axis, in the plane that
-    # holds the yaw axis and the RCM
-    radial = pos - float(pos @ yaw_axis) * yaw_axis
-    norm = math.sqrt(float(radial @ radial))
+    px, py, pz = float(pos[0]), float(pos[1]), float(pos[2])
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rot.tolist()
+    # the wrist-pitch link points from the wrist centre to the EEF, perpendicular to the yaw axis (third column), in
+    # the plane that holds the yaw axis and the RCM
+    along = px * r02 + py * r12 + pz * r22
+    ux, uy, uz = px - along * r02, py - along * r12, pz - along * r22
+    norm = math.sqrt(ux * ux + uy * uy + uz * uz)
     if norm < 1e-9:
         return None
-    wrist = pos - (PITCH_TO_YAW / norm) * radial
-    depth = math.sqrt(float(wrist @ wrist))
+    k = PITCH_TO_YAW / norm
+    wx, wy, wz = px - k * ux, py - k * uy, pz - k * uz
+    depth = math.sqrt(wx * wx + wy * wy + wz * wz)
     if depth < 1e-9:
         return None
-    sx, sy, sz = wrist / depth
+    sx, sy, sz = wx / depth, wy / depth, wz / depth
     q1 = math.atan2(sx, -sz)
     q2 = math.atan2(-sy, math.hypot(sx, sz))
     s1, c1, s2, c2 = math.sin(q1), math.cos(q1), math.sin(q2), math.cos(q2)
-    shaft_rot = np.array([[-s1 * s2, -c1, s1 * c2], [-c2, 0.0, -s2], [s2 * c1, -s1, -c1 * c2]])
-    m = shaft_rot.T @ rot
-    s5 = -math.hypot(m[0, 2], m[1, 2])  # sin(q5 - pi/2) < 0 inside the wrist-pitch limits
-    q4 = math.atan2(m[1, 2], m[0, 2])
-    q5 = math.atan2(s5, -m[2, 2]) + _HALF_PI
-    q6 = math.atan2(-m[2, 1], m[2, 0]) + _HALF_PI
-    q = np.array([q1, q2, depth + _WRIST, q4, q5, q6])
-    for i in (0, 1, 3, 4, 5):
-        q[i] = math.remainder(q[i], 2.0 * math.pi)
-    return q
+    # m = R3^T rot, R3 = [[-s1 s2, -c1, s1 c2], [-c2, 0, -s2], [s2 c1, -s1, -c1 c2]] (shaft frame); only five entries
+    # of m are needed
+    a0, a1, a2 = -s1 * s2, -c2, s2 * c1
+    b0, b2 = -c1, -s1
+    c0, c1_, c2_ = s1 * c2, -s2, -c1 * c2
+    m02 = a0 * r02 + a1 * r12 + a2 * r22
+    m12 = b0 * r02 + b2 * r22
+    m20 = c0 * r00 + c1_ * r10 + c2_ * r20
+    m21 = c0 * r01 + c1_ * r11 + c2_ * r21
+    m22 = c0 * r02 + c1_ * r12 + c2_ * r22
+    s5 = -math.hypot(m02, m12)  # sin(q5 - pi/2) < 0 inside the wrist-pitch limits
+    two_pi = 2.0 * math.pi
+    return np.array(
+        [
+            q1,
+            q2,
+            depth + _WRIST,
+            math.remainder(math.atan2(m12, m02), two_pi),
+            math.remainder(math.atan2(s5, -m22) + _HALF_PI, two_pi),
+            math.remainder(math.atan2(-m21, m20) + _HALF_PI, two_pi),
+        ]
+    )
+
+
+_LIMITS = tuple(zip(JOINT_LOWER.tolist(), JOINT_UPPER.tolist(), strict=True))
 
 
 def within_limits(q: np.ndarray) -> bool:
     """Whether all six joint values respect the software limits."""
-    return bool(np.all(q >= JOINT_LOWER) and np.all(q <= JOINT_UPPER))
+    return all(low <= v <= high for v, (low, high) in zip(q.tolist(), _LIMITS, strict=True))
