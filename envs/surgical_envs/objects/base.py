@@ -8,7 +8,10 @@ of the compound), as it does for SurRoL's URDFs, which are loaded without the in
 
 from __future__ import annotations
 
+import atexit
+import hashlib
 import os
+import shutil
 import tempfile
 from dataclasses import dataclass, field
 
@@ -89,25 +92,66 @@ def _hull_faces(vertices: np.ndarray) -> np.ndarray:
     return faces
 
 
-def _write_obj(path: str, pieces: list[Part]) -> None:
-    # one OBJ object per piece: PyBullet turns each into its own convex hull of one compound shape
+def _obj_collision(pieces: list[np.ndarray]) -> str:
+    """OBJ text with one object per convex piece: PyBullet turns each into its own convex hull of one compound."""
     lines: list[str] = []
     first = 1
-    for k, piece in enumerate(pieces):
-        assert piece.vertices is not None
-        verts = np.asarray(piece.vertices, dtype=float) + np.asarray(piece.pos)
+    for k, verts in enumerate(pieces):
         lines.append(f"o piece{k}")
         lines += [f"v {x:.10g} {y:.10g} {z:.10g}" for x, y, z in verts]
         lines += [f"f {a + first} {b + first} {c + first}" for a, b, c in _hull_faces(verts)]
         first += len(verts)
-    with open(path, "w") as f:
-        f.write("\n".join(lines) + "\n")
+    return "\n".join(lines) + "\n"
+
+
+def _obj_visual(pieces: list[np.ndarray]) -> str:
+    """OBJ text of the hulls' triangles with one normal per face (flat shading)."""
+    lines: list[str] = []
+    n = 0
+    for verts in pieces:
+        for face in _hull_faces(verts):
+            a, b, c = verts[face]
+            normal = np.cross(b - a, c - a)
+            normal /= np.linalg.norm(normal)
+            lines += [f"v {x:.10g} {y:.10g} {z:.10g}" for x, y, z in (a, b, c)]
+            lines.append(f"vn {normal[0]:.6g} {normal[1]:.6g} {normal[2]:.6g}")
+            n += 1
+            lines.append(f"f {3 * n - 2}//{n} {3 * n - 1}//{n} {3 * n}//{n}")
+    return "\n".join(lines) + "\n"
+
+
+_mesh_dir: str | None = None
+
+
+def _mesh_file(text: str) -> str:
+    """Path of a mesh file holding ``text``, written once per process and named by its content.
+
+    PyBullet keeps what it loaded from a file name for the life of the process; reusing one name per shape keeps
+    hundreds of environments from piling up copies (and it only reads the file once).
+    """
+    global _mesh_dir
+    if _mesh_dir is None:
+        _mesh_dir = tempfile.mkdtemp(prefix="surgical_envs_meshes_")
+        atexit.register(shutil.rmtree, _mesh_dir, True)
+    path = os.path.join(_mesh_dir, hashlib.sha1(text.encode()).hexdigest() + ".obj")
+    if not os.path.exists(path):
+        with open(path, "w") as f:
+            f.write(text)
+    return path
+
+
+def _hull_vertices(parts: list[Part], offset: np.ndarray) -> list[np.ndarray]:
+    verts = []
+    for p in parts:
+        assert p.vertices is not None
+        verts.append(np.asarray(p.vertices, dtype=float) + np.asarray(p.pos) - offset)
+    return verts
 
 
 def collision_shape(sim: Simulation, parts: list[Part], frame_offset: Vec3 = (0.0, 0.0, 0.0)) -> int:
     """One compound collision shape from the colliding parts (all primitives, or all convex hulls).
 
-    Convex hulls go through a short-lived OBJ file written here, one object per hull: PyBullet's
+    Convex hulls go through an OBJ file written by :func:`_mesh_file`, one object per hull: PyBullet's
     ``createCollisionShapeArray`` takes no vertex lists.
 
     :param frame_offset: subtracted from every part position (the shape is expressed relative to this point)
@@ -118,14 +162,8 @@ def collision_shape(sim: Simulation, parts: list[Part], frame_offset: Vec3 = (0.
         return -1
     offset = np.asarray(frame_offset)
     if all(p.kind == "hull" for p in parts):
-        shifted = [Part("hull", pos=tuple(np.asarray(p.pos) - offset), vertices=p.vertices) for p in parts]
-        fd, path = tempfile.mkstemp(suffix=".obj", prefix="surgical_envs_")
-        os.close(fd)
-        try:
-            _write_obj(path, shifted)
-            return sim.call(pb.createCollisionShape, pb.GEOM_MESH, fileName=path)
-        finally:
-            os.remove(path)
+        path = _mesh_file(_obj_collision(_hull_vertices(parts, offset)))
+        return sim.call(pb.createCollisionShape, pb.GEOM_MESH, fileName=path)
     if any(p.kind == "hull" for p in parts):
         raise ValueError("a body's collision parts must be all primitives or all convex hulls")
     return sim.call(
@@ -149,21 +187,9 @@ def visual_shape(sim: Simulation, parts: list[Part], frame_offset: Vec3 = (0.0, 
     if hulls:
         if len(hulls) != len(parts):
             raise ValueError("a body's visual parts must be all primitives or all convex hulls")
-        verts, faces = [], []
-        for p in hulls:
-            assert p.vertices is not None
-            v = np.asarray(p.vertices, dtype=float) + np.asarray(p.pos) - offset
-            faces.append(_hull_faces(v) + sum(len(x) for x in verts))
-            verts.append(v)
-        # flat shading: give every triangle its own three vertices so that normals are per face
-        all_v = np.concatenate(verts)[np.concatenate(faces).ravel()]
-        return sim.call(
-            pb.createVisualShape,
-            pb.GEOM_MESH,
-            vertices=all_v.tolist(),
-            indices=list(range(len(all_v))),
-            rgbaColor=list(hulls[0].rgba),
-        )
+        # from a file, not from vertex lists: PyBullet does not free vertex-list visual meshes when a world closes
+        path = _mesh_file(_obj_visual(_hull_vertices(hulls, offset)))
+        return sim.call(pb.createVisualShape, pb.GEOM_MESH, fileName=path, rgbaColor=list(hulls[0].rgba))
     if len(parts) > MAX_VISUAL_PARTS:
         raise ValueError(f"PyBullet takes at most {MAX_VISUAL_PARTS} visual primitives per body, got {len(parts)}")
     args = _primitive_args(parts)

@@ -1,0 +1,306 @@
+"""The four single-arm PSM tasks: spaces, rewards, grasping, experts, determinism, isolation, robustness."""
+
+import gc
+import math
+import os
+import statistics
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pybullet as pb
+import pytest
+import surgical_envs  # noqa: F401  (registers the ids)
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+from surgical_envs.base import InvalidActionError
+from surgical_envs.objects import Needle
+
+TASKS = ["NeedleReach-v0", "GauzeRetrieve-v0", "NeedlePick-v0", "PegTransfer-v0"]
+OBS_DIM = {"NeedleReach-v0": 7, "GauzeRetrieve-v0": 19, "NeedlePick-v0": 19, "PegTransfer-v0": 19}
+#: SurRoL's median first-success step of its scripted experts
+SURROL_FIRST_SUCCESS = {"NeedleReach-v0": 19, "GauzeRetrieve-v0": 34, "NeedlePick-v0": 40, "PegTransfer-v0": 34}
+
+
+def run_expert(env: gym.Env, seed: int) -> tuple[float, int | None]:
+    """Success at the last of 50 steps and the first successful step (1-based) of one expert episode."""
+    obs, _ = env.reset(seed=seed)
+    first = None
+    info = {"is_success": 0.0}
+    for t in range(50):
+        obs, _, _, _, info = env.step(env.unwrapped.expert_action(obs))
+        if first is None and info["is_success"]:
+            first = t + 1
+    return info["is_success"], first
+
+
+def rollout(env: gym.Env, seed: int, actions: np.ndarray) -> np.ndarray:
+    obs, _ = env.reset(seed=seed)
+    out = [np.concatenate([obs["observation"], obs["desired_goal"]])]
+    for a in actions:
+        obs, *_ = env.step(a)
+        out.append(np.concatenate([obs["observation"], obs["desired_goal"]]))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_spaces_and_observation(task):
+    env = gym.make(task)
+    obs, info = env.reset(seed=0)
+    assert env.action_space.shape == (5,)
+    assert env.observation_space["observation"].shape == (OBS_DIM[task],)
+    assert env.observation_space["achieved_goal"].shape == env.observation_space["desired_goal"].shape == (3,)
+    assert env.observation_space.contains(obs)
+    assert set(info) == {"is_success"}
+    assert env.spec.max_episode_steps == 50
+    env.close()
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_check_env(task):
+    env = gym.make(task).unwrapped
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # infinite observation bounds, as in SurRoL
+        gym_check_env(env, skip_render_check=True)
+        sb3_check_env(env, warn=False)
+    env.close()
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_reward_matches_success_and_is_vectorised(task):
+    env = gym.make(task)
+    obs, _ = env.reset(seed=1)
+    u = env.unwrapped
+    for _ in range(3):
+        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        assert reward == info["is_success"] - 1.0
+        assert reward == u.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)
+        assert not terminated and not truncated
+    g = obs["desired_goal"]
+    achieved = g + np.array([[0.0, 0.0, 0.0], [0.02, 0.0, 0.0], [0.0, 0.0, 0.03], [1.0, 0.0, 0.0]])
+    rewards = u.compute_reward(achieved, np.tile(g, (4, 1)), [{}] * 4)
+    assert rewards.shape == (4,)
+    # within 5 mm real (0.025 scaled); PegTransfer bounds z separately by 4 mm real (0.02 scaled)
+    np.testing.assert_array_equal(rewards, [0.0, 0.0, -1.0, -1.0])
+    env.close()
+
+
+def test_peg_transfer_success_rule():
+    env = gym.make("PegTransfer-v0").unwrapped
+    g = np.zeros(3)
+    ag = np.array([[0.024, 0.0, -0.019], [0.0, 0.0, 0.021], [0.018, 0.018, 0.0], [0.0, 0.0, -0.0175]])
+    np.testing.assert_array_equal(env.compute_reward(ag, np.tile(g, (4, 1)), None), [0.0, -1.0, -1.0, 0.0])
+    env.close()
+
+
+def test_object_observation_layout():
+    env = gym.make("NeedlePick-v0").unwrapped
+    obs, _ = env.reset(seed=2)
+    o = obs["observation"]
+    com, _ = pb.getBasePositionAndOrientation(env.needle.body, physicsClientId=env.sim.client)
+    np.testing.assert_allclose(o[7:10], com, atol=1e-5)
+    np.testing.assert_allclose(o[10:13], o[7:10] - o[0:3], atol=1e-5)
+    np.testing.assert_allclose(o[13:16], obs["achieved_goal"], atol=1e-6)
+    # COM 2R/pi (scaled) from the arc centre towards the arc middle; the mid-arc waypoint R from the centre
+    centre = np.asarray(env.needle.frame_pose(0)[0])
+    assert np.linalg.norm(o[7:10] - centre) == pytest.approx(2 * Needle.RADIUS * 5 / math.pi, abs=1e-5)
+    assert np.linalg.norm(o[13:16] - centre) == pytest.approx(Needle.RADIUS * 5, abs=1e-5)
+    # the needle settled on the pad (arc centre 3.4106 scaled in SurRoL)
+    assert centre[2] == pytest.approx(3.4106, abs=5e-4)
+    env.close()
+
+    env = gym.make("GauzeRetrieve-v0").unwrapped
+    obs, _ = env.reset(seed=2)
+    o = obs["observation"]
+    np.testing.assert_allclose(o[13:16], o[7:10])
+    np.testing.assert_allclose(obs["achieved_goal"], o[7:10])
+    assert o[9] == pytest.approx(3.3997, abs=5e-4)
+    env.close()
+
+    env = gym.make("PegTransfer-v0").unwrapped
+    obs, _ = env.reset(seed=2)
+    np.testing.assert_allclose(obs["achieved_goal"], obs["observation"][7:10])
+    assert obs["observation"][9] == pytest.approx(3.523, abs=1e-3)
+    assert obs["desired_goal"][2] == pytest.approx(3.5405, abs=1e-6)
+    assert obs["desired_goal"][1] > 0 > obs["observation"][8]
+    env.close()
+
+
+def test_grasp_activation_weld_and_release():
+    env = gym.make("NeedlePick-v0").unwrapped
+    obs, _ = env.reset(seed=0)
+    grasp = env.grasp
+    # closing in the air touches nothing: no activation
+    for _ in range(3):
+        obs, *_ = env.step(np.array([0.0, 0.0, 0.0, 0.0, -1.0]))
+        assert grasp.holder == -1 and grasp.weld is None
+    env.step(np.array([0.0, 0.0, 0.0, 0.0, 1.0]))
+    obs, _ = env.reset(seed=0)
+    history = []
+    for _ in range(45):
+        action = env.expert_action(obs)
+        touching = grasp.touching(0)
+        obs, *_ = env.step(action)
+        history.append((action[4] < 0, touching, grasp.holder, grasp.weld is not None, obs["achieved_goal"][2]))
+    activated = next(t for t, h in enumerate(history) if h[2] == 0)
+    welded = next(t for t, h in enumerate(history) if h[3])
+    # activation only on a close command with both fingers touching (contacts of the previous physics step)
+    assert all(h[2] == -1 for h in history[:activated])
+    assert history[activated][0] and all(history[activated][1])
+    # the weld comes after the friction lift of 5 mm real above the settled height
+    assert welded > activated
+    assert history[welded][4] > env._start_z + 0.025
+    assert not history[welded - 1][3]
+    # opening releases
+    obs, *_ = env.step(np.array([0.0, 0.0, 0.0, 0.0, 1.0]))
+    assert grasp.holder == -1 and grasp.weld is None
+    env.close()
+
+
+def test_weld_released_when_fingers_lose_the_object(monkeypatch):
+    env = gym.make("NeedlePick-v0").unwrapped
+    obs, _ = env.reset(seed=0)
+    for _ in range(40):
+        obs, *_ = env.step(env.expert_action(obs))
+    assert env.grasp.weld is not None
+    monkeypatch.setattr(env.grasp, "touching", lambda arm_index: (False, False))
+    env.step(np.array([0.0, 0.0, 0.0, 0.0, -1.0]))
+    assert env.grasp.holder == -1 and env.grasp.weld is None
+    env.close()
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_expert_small_sample(task):
+    env = gym.make(task)
+    for seed in range(3):
+        success, _ = run_expert(env, seed)
+        assert success == 1.0, f"{task} seed {seed}"
+    env.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", TASKS)
+def test_expert_success_and_fidelity(task):
+    env = gym.make(task)
+    results = [run_expert(env, seed) for seed in range(200)]
+    env.close()
+    success = np.mean([r[0] for r in results])
+    median_first = statistics.median(r[1] for r in results if r[1] is not None)
+    print(f"{task}: success {success:.3f}, median first success {median_first}")
+    assert success >= 0.98
+    assert abs(median_first - SURROL_FIRST_SUCCESS[task]) <= 0.25 * SURROL_FIRST_SUCCESS[task]
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_bad_actions(task):
+    env = gym.make(task)
+    env.reset(seed=0)
+    with pytest.raises(InvalidActionError, match="shape"):
+        env.step(np.zeros(4))
+    with pytest.raises(InvalidActionError, match="NaN"):
+        env.step(np.array([0.0, np.nan, 0.0, 0.0, 0.0]))
+    with pytest.raises(InvalidActionError, match="numeric"):
+        env.step("left")
+    env.close()
+    # out-of-range actions are clipped: same trajectory as the clipped actions
+    big = np.random.default_rng(0).uniform(-5, 5, (6, 5))
+    a, b = gym.make(task), gym.make(task)
+    np.testing.assert_array_equal(rollout(a, 3, big), rollout(b, 3, np.clip(big, -1, 1)))
+    a.close()
+    b.close()
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_determinism(task):
+    actions = np.random.default_rng(1).uniform(-1, 1, (25, 5))
+    a, b = gym.make(task), gym.make(task)
+    # a reused env (other episodes first) replays a seed exactly like a fresh one
+    rollout(a, 100, actions)
+    first = rollout(a, 7, actions)
+    np.testing.assert_array_equal(first, rollout(b, 7, actions))
+    assert not np.array_equal(first[0], rollout(b, 8, actions)[0])
+    a.close()
+    b.close()
+
+
+def test_envs_are_isolated():
+    actions = np.random.default_rng(2).uniform(-1, 1, (20, 5))
+    alone = {task: rollout(gym.make(task), 5, actions) for task in ("NeedlePick-v0", "PegTransfer-v0")}
+    a, b = gym.make("NeedlePick-v0"), gym.make("PegTransfer-v0")
+    assert a.unwrapped.sim.client != b.unwrapped.sim.client
+    obs_a, _ = a.reset(seed=5)
+    obs_b, _ = b.reset(seed=5)
+    out_a, out_b = [obs_a], [obs_b]
+    for act in actions:
+        out_a.append(a.step(act)[0])
+        out_b.append(b.step(act)[0])
+    for key, out in (("NeedlePick-v0", out_a), ("PegTransfer-v0", out_b)):
+        got = np.array([np.concatenate([o["observation"], o["desired_goal"]]) for o in out])
+        np.testing.assert_array_equal(got, alone[key])
+    a.close()
+    b.close()
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
+
+
+def test_create_and_close_200_envs_leaks_nothing():
+    fds, rss, clients = [], [], set()
+    for i in range(200):
+        env = gym.make(TASKS[i % 4])
+        env.reset(seed=i)
+        clients.add(env.unwrapped.sim.client)
+        env.close()
+        assert not env.unwrapped.sim.connected
+        if i in (39, 199):
+            gc.collect()
+            fds.append(len(os.listdir("/proc/self/fd")))
+            rss.append(_rss_mb())
+    assert fds[1] <= fds[0]
+    assert max(clients) < 4
+    assert rss[1] - rss[0] < 20.0, f"memory grew from {rss[0]:.0f} MB to {rss[1]:.0f} MB"
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_adversarial_actions_never_break_the_env(task):
+    env = gym.make(task)
+    rng = np.random.default_rng(3)
+    for episode in range(2):
+        obs, _ = env.reset(seed=episode)
+        for t in range(50):
+            # bang-bang motion, full yaw turns and jaw flips every step
+            action = np.sign(rng.uniform(-1, 1, 5)) * (1.0 if t % 7 else 100.0)
+            obs, *_ = env.step(np.clip(action, -1e3, 1e3))
+            assert all(np.all(np.isfinite(v)) for v in obs.values())
+    env.close()
+
+
+def test_non_finite_state_is_recovered():
+    env = gym.make("NeedlePick-v0")
+    u = env.unwrapped
+    obs, _ = env.reset(seed=0)
+    start = obs["observation"].copy()
+    pb.resetBasePositionAndOrientation(u.needle.body, [math.nan, 0.0, 3.5], [0, 0, 0, 1], physicsClientId=u.sim.client)
+    obs, _, _, truncated, info = env.step(np.zeros(5))
+    assert truncated and info["physics_failure"]
+    assert np.all(np.isfinite(obs["observation"]))
+    np.testing.assert_allclose(obs["observation"][7:10], start[7:10], atol=1e-6)
+    obs, _ = env.reset(seed=1)
+    _, _, _, truncated, info = env.step(np.zeros(5))
+    assert not truncated and "physics_failure" not in info
+    env.close()
+
+
+def test_render_rgb_array():
+    env = gym.make("PegTransfer-v0", render_mode="rgb_array")
+    env.reset(seed=0)
+    img = env.render()
+    assert img.shape == (480, 640, 3) and img.dtype == np.uint8
+    assert img.std() > 10
+    env.close()
+    env = gym.make("NeedlePick-v0")
+    env.reset(seed=0)
+    assert env.render() is None
+    env.close()
