@@ -4,6 +4,7 @@ import math
 
 import gymnasium as gym
 import numpy as np
+import pybullet as pb
 import pytest
 import surgical_envs  # noqa: F401  (registers the ids)
 from surgical_envs.psm import kinematics
@@ -104,4 +105,30 @@ def test_needle_reach_locks_rotation_and_gripper():
     assert obs["observation"][6] == pytest.approx(0.0, abs=0.02)
     # achieved goal is the jaw tip, 10.2 mm (real) below the EEF with the tool down
     np.testing.assert_allclose(obs["achieved_goal"], obs["observation"][:3] - [0, 0, 0.051], atol=1e-4)
+    env.close()
+
+
+def test_tool_passes_through_fixtures_but_not_objects():
+    env = gym.make("GauzeRetrieve-v0").unwrapped
+    obs, _ = env.reset(seed=0)
+    kw = {"physicsClientId": env.sim.client}
+    away = np.array([0.0, -1.0, 0.0, 0.0, 1.0])
+    for _ in range(8):
+        obs, *_ = env.step(away)
+    for _ in range(6):
+        obs, *_ = env.step(np.array([0.0, 0.0, -1.0, 0.0, 1.0]))
+    # as in SurRoL the EEF reaches the floor of the motion box (the tip below the tray floor) ...
+    assert obs["observation"][2] == pytest.approx(env.motion_boxes[0][0][2], abs=2e-3)
+    arm = env.arms[0].body
+    # ... but here without contacts against the fixtures
+    for fixture in env.fixtures:
+        assert not pb.getContactPoints(arm, fixture, **kw)
+    # fingers still collide with objects: the gauze is pushed when the closed jaw comes down on it
+    obs, _ = env.reset(seed=0)
+    gauze = obs["observation"][7:10].copy()
+    target = gauze + np.array([0.0, 0.0, 0.0102 * 5 + 0.005])
+    for _ in range(30):
+        d = np.clip((target - obs["observation"][:3]) / 0.05, -1, 1)
+        obs, *_ = env.step(np.array([*d, 0.0, -1.0]))
+    assert np.linalg.norm(obs["observation"][7:10] - gauze) > 0.005
     env.close()

@@ -84,6 +84,7 @@ class Psm:
         box = pb.GEOM_BOX
 
         def visual(shapes: list[tuple[int, list[float], list[float], tuple[float, ...]]]) -> int:
+            """Visual shape from (type, box half extents or (radius, length), position, colour), unscaled."""
             return sim.call(
                 pb.createVisualShapeArray,
                 shapeTypes=[t for t, _, _, _ in shapes],
@@ -95,6 +96,7 @@ class Psm:
             )
 
         def col_box(half: tuple[float, float, float], pos: tuple[float, float, float]) -> int:
+            """Collision box from unscaled half extents and centre."""
             return sim.call(
                 pb.createCollisionShape, box, halfExtents=[h * s for h in half], collisionFramePosition=[x * s for x in pos]
             )

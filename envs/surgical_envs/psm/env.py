@@ -17,8 +17,16 @@ Euler angles (3). Goals are 3-D points in scaled world units; r = success - 1.
 Workspace: SurRoL's single-arm tasks all read the base class's workspace constant, not their own, so every single-arm
 task here uses x [0.50, 0.60], y [-0.05, 0.05], z [0.675, 0.745] m (+10.2 mm on z for the tip, times S).
 
-Bimanual tasks subclass this with two :class:`ArmSetup` entries, their own workspaces, ``obs_frames`` with two frames
-and, for NeedleRegrasp, their own :meth:`PsmEnv._target_rotation`; the grasp holder is already shared by both arms.
+Physics: PyBullet defaults (1/240 s, 50 solver iterations), 48 physics steps per env step, 60 settling steps at reset.
+Two choices differ from SurRoL without changing what an episode does: objects are put to sleep once they have settled
+(Bullet wakes them on contact), and the tool links pass through the fixtures (the arm's motors win against them in
+SurRoL as well; see :meth:`surgical_envs.psm.arm.Psm.ignore_collisions_with`).
+
+Bimanual tasks subclass this with two :class:`ArmSetup` entries (PSM2 stands at (0.05, -0.24, 0.8524) m, yaw -70 deg),
+their own workspaces, ``obs_frames`` with two frames, waypoints of two :class:`~surgical_envs.psm.expert.ArmTarget`
+each and, for NeedleRegrasp's pitch mode, their own :meth:`PsmEnv._target_rotation`. Everything else already handles
+any number of arms: the action is split per arm and processed PSM1 first, the grasp holder is one value shared by
+all arms, and the observation holds each arm's state and each arm's offset to the object.
 """
 
 from __future__ import annotations
@@ -32,7 +40,7 @@ import pybullet as pb
 from gymnasium import spaces
 
 from surgical_envs.base import SurgicalGoalEnv
-from surgical_envs.objects import Fixture, Marker, Plane, RigidObject, Table
+from surgical_envs.objects import Marker, Plane, RigidObject, Table
 from surgical_envs.psm.arm import JAW_OPEN, Psm
 from surgical_envs.psm.expert import WaypointExpert
 from surgical_envs.psm.grasp import Grasp
@@ -72,6 +80,10 @@ def tool_down(yaw: float) -> np.ndarray:
     return np.array([[c, 0.0, -s], [s, 0.0, c], [0.0, -1.0, 0.0]])
 
 
+def _unbounded(n: int) -> spaces.Box:
+    return spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float32)
+
+
 def wrap(angle: float) -> float:
     """Angle wrapped to (-pi, pi]."""
     return math.remainder(angle, 2.0 * math.pi)
@@ -102,19 +114,21 @@ class PsmEnv(SurgicalGoalEnv):
     #: initial EEF height: "max" or "mid" of the workspace
     start_height: ClassVar[str] = "max"
 
-    distance_threshold = 0.005 * 5.0
+    distance_threshold = 0.005 * scaling
 
     def __init__(self, render_mode: str | None = None):
         super().__init__(render_mode=render_mode)
         n_arms = len(self.arms)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(5 * n_arms,), dtype=np.float32)
         obs_dim = 7 * n_arms + (3 + 3 * n_arms + 6 * len(self.obs_frames) if self.obj is not None else 0)
-        box = lambda n: spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float32)  # noqa: E731
-        self.observation_space = spaces.Dict({"observation": box(obs_dim), "achieved_goal": box(3), "desired_goal": box(3)})
+        self.observation_space = spaces.Dict(
+            {"observation": _unbounded(obs_dim), "achieved_goal": _unbounded(3), "desired_goal": _unbounded(3)}
+        )
         self.goal = np.zeros(3)
         s = self.scaling
-        eye, dist, yaw, pitch = (-0.05 * s, 0.0, 0.375 * s), 0.81 * s, 90.0, -30.0
-        self._view = pb.computeViewMatrixFromYawPitchRoll(eye, dist, yaw, pitch, 0.0, 2)
+        # SurRoL's third-person camera: look-at point, distance, yaw, pitch (degrees)
+        target, dist, yaw, pitch = (-0.05 * s, 0.0, 0.375 * s), 0.81 * s, 90.0, -30.0
+        self._view = pb.computeViewMatrixFromYawPitchRoll(target, dist, yaw, pitch, 0.0, 2)
         w, h = self.render_size
         self._projection = pb.computeProjectionMatrixFOV(45.0, w / h, 0.1, 20.0)
         self._initial_q: list[np.ndarray] = []
@@ -134,10 +148,8 @@ class PsmEnv(SurgicalGoalEnv):
         self.marker = Marker(self.sim, 0.003 * s)
         self.obj: RigidObject | None = None
         self.objects: list[RigidObject] = []
+        self.fixtures: list[int] = [self.plane.body, self.table.body]
         self._build_objects()
-        self.fixtures = [self.plane.body, self.table.body] + [
-            f.body for f in vars(self).values() if isinstance(f, Fixture) and f is not self.table
-        ]
         self.grasp = Grasp(self.sim, self.arms, self.obj.body) if self.obj is not None and not self.block_gripper else None
         self.expert = self._make_expert()
         for arm in self.arms:
@@ -145,8 +157,8 @@ class PsmEnv(SurgicalGoalEnv):
                 arm.ignore_collisions_with(fixture)
 
     def _build_objects(self) -> None:
-        """Create the task's fixtures and objects once: list the dynamic ones in ``self.objects`` and set ``self.obj``
-        to the observed, graspable one (if ``has_object``)."""
+        """Create the task's fixtures and objects once: list the fixtures' bodies in ``self.fixtures``, the dynamic
+        objects in ``self.objects``, and set ``self.obj`` to the observed, graspable one (if ``has_object``)."""
         raise NotImplementedError
 
     def _make_expert(self) -> WaypointExpert | None:

@@ -29,6 +29,7 @@ class GauzeRetrieve(PsmEnv):
 
     def _build_objects(self) -> None:
         self.tray = Tray(self.sim, self.scaling, self.TRAY_POSITION, pad=False)
+        self.fixtures.append(self.tray.body)
         self.gauze = Gauze(self.sim, self.scaling)
         self.objects.append(self.gauze)
         self.obj = self.gauze

@@ -26,6 +26,7 @@ class NeedleTask(PsmEnv):
 
     def _build_objects(self) -> None:
         self.tray = Tray(self.sim, self.scaling, self.TRAY_POSITION, pad=True)
+        self.fixtures.append(self.tray.body)
         self.needle = Needle(self.sim, self.scaling)
         self.objects.append(self.needle)
         if self.has_object:

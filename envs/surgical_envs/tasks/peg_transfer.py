@@ -33,6 +33,7 @@ class PegTransfer(PsmEnv):
 
     def _build_objects(self) -> None:
         self.board = PegBoard(self.sim, self.scaling, self.BOARD_POSITION)
+        self.fixtures.append(self.board.body)
         self.blocks = [Block(self.sim, self.scaling) for _ in range(self.N_BLOCKS)]
         self.objects.extend(self.blocks)
         self.obj = self.blocks[0]
