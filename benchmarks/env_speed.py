@@ -25,27 +25,51 @@ import surgical_envs
 REFERENCE = "PandaPickAndPlace-v3"
 
 
-def measure(env_id: str, seconds: float, seed: int = 0) -> tuple[float, float, float]:
-    """Random-action wall-clock steps/s, CPU steps/s and mean reset time (ms) of one env."""
-    env = gym.make(env_id)
-    env.action_space.seed(seed)
-    env.reset(seed=seed)
-    steps, resets = 0, 0
-    wall, cpu, reset_time = 0.0, 0.0, 0.0
-    while wall < seconds:
-        action = env.action_space.sample()
-        t0, c0 = time.perf_counter(), time.process_time()
-        _, _, terminated, truncated, _ = env.step(action)
-        wall += time.perf_counter() - t0
-        cpu += time.process_time() - c0
-        steps += 1
-        if terminated or truncated:
-            t0 = time.perf_counter()
-            env.reset()
-            reset_time += time.perf_counter() - t0
-            resets += 1
-    env.close()
-    return steps / wall, steps / max(cpu, 1e-9), 1000.0 * reset_time / max(resets, 1)
+class Runner:
+    """One env stepping random actions, with its own clocks (episode ends reset it; resets are timed apart).
+
+    :param env_id: gymnasium id
+    :param seed: seed of the env and of its action space
+    """
+
+    def __init__(self, env_id: str, seed: int):
+        self.env = gym.make(env_id)
+        self.env.action_space.seed(seed)
+        self.env.reset(seed=seed)
+        self.steps = self.resets = 0
+        self.wall = self.cpu = self.reset_time = 0.0
+
+    def run(self, seconds: float) -> None:
+        """Step for ``seconds`` of wall-clock stepping time."""
+        end = self.wall + seconds
+        while self.wall < end:
+            action = self.env.action_space.sample()
+            t0, c0 = time.perf_counter(), time.process_time()
+            _, _, terminated, truncated, _ = self.env.step(action)
+            self.wall += time.perf_counter() - t0
+            self.cpu += time.process_time() - c0
+            self.steps += 1
+            if terminated or truncated:
+                t0 = time.perf_counter()
+                self.env.reset()
+                self.reset_time += time.perf_counter() - t0
+                self.resets += 1
+
+    def result(self) -> tuple[float, float, float]:
+        """Wall-clock steps/s, CPU steps/s, mean reset time (ms)."""
+        return self.steps / self.wall, self.steps / max(self.cpu, 1e-9), 1000.0 * self.reset_time / max(self.resets, 1)
+
+
+def measure_round(ids: list[str], seconds: float, seed: int, slice_s: float = 0.5) -> dict[str, tuple[float, float, float]]:
+    """Measure all envs in one round, taking turns every ``slice_s`` seconds so that they share the machine's load."""
+    runners = {env_id: Runner(env_id, seed) for env_id in ids}
+    for _ in range(max(1, round(seconds / slice_s))):
+        for runner in runners.values():
+            runner.run(slice_s)
+    results = {env_id: runner.result() for env_id, runner in runners.items()}
+    for runner in runners.values():
+        runner.env.close()
+    return results
 
 
 def importable(env_id: str) -> bool:
@@ -84,10 +108,10 @@ def main() -> None:
 
     results: dict[str, list[tuple[float, float, float]]] = {env_id: [] for env_id in ids}
     for r in range(args.repeats):
-        for env_id in ids:
-            results[env_id].append(measure(env_id, args.seconds, seed=r))
+        for env_id, result in measure_round(ids, args.seconds, seed=r).items():
+            results[env_id].append(result)
 
-    print(f"{'env':<22} {'steps/s':>8} {'CPU steps/s':>12} {'reset ms':>9}  ratio (CPU, vs {REFERENCE})")
+    print(f"{'env':<22} {'steps/s':>8} {'CPU steps/s':>12} {'reset ms':>9}  ratio vs {REFERENCE}: wall-clock, CPU")
     for env_id in ids:
         runs = results[env_id]
         wall = statistics.median(x[0] for x in runs)
@@ -95,8 +119,13 @@ def main() -> None:
         reset_ms = statistics.median(x[2] for x in runs)
         ratio = ""
         if REFERENCE in results and env_id != REFERENCE:
-            ratios = [x[1] / ref[1] for x, ref in zip(runs, results[REFERENCE], strict=True)]
-            ratio = f"{statistics.median(ratios):5.2f}x  (rounds: {', '.join(f'{q:.2f}' for q in ratios)})"
+            pairs = list(zip(runs, results[REFERENCE], strict=True))
+            wall_ratio = statistics.median(x[0] / ref[0] for x, ref in pairs)
+            cpu_ratios = [x[1] / ref[1] for x, ref in pairs]
+            ratio = (
+                f"{wall_ratio:5.2f}x, {statistics.median(cpu_ratios):5.2f}x"
+                f"  (CPU rounds: {', '.join(f'{q:.2f}' for q in cpu_ratios)})"
+            )
         print(f"{env_id:<22} {wall:8.0f} {cpu:12.0f} {reset_ms:9.1f}  {ratio}")
 
 

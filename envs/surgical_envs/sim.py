@@ -52,9 +52,9 @@ class Simulation:
     def step(self, n: int) -> None:
         """Advance the physics by ``n`` steps of :data:`TIME_STEP`.
 
-        One ``stepSimulation`` call does all ``n`` steps (PyBullet's ``numSubSteps``), which gives the same result as
-        ``n`` calls of one step (motor targets and external forces are constant within a call either way) without
-        ``n`` round trips through Python.
+        One ``stepSimulation`` call does all ``n`` steps (PyBullet's ``numSubSteps``): the same result as ``n`` calls of
+        one step, without ``n`` round trips through Python. The one difference: PyBullet clears forces applied with
+        ``applyExternalForce`` after each call, so such a force now acts during all ``n`` steps instead of the first.
         """
         if n != self._substeps:
             pb.setPhysicsEngineParameter(fixedTimeStep=n * TIME_STEP, numSubSteps=n, physicsClientId=self.client)
