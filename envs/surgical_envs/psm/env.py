@@ -131,7 +131,6 @@ class PsmEnv(SurgicalGoalEnv):
         self._view = pb.computeViewMatrixFromYawPitchRoll(target, dist, yaw, pitch, 0.0, 2)
         w, h = self.render_size
         self._projection = pb.computeProjectionMatrixFOV(45.0, w / h, 0.1, 20.0)
-        self._initial_q: list[np.ndarray] = []
         self._settled: list[tuple[tuple[float, ...], tuple[float, ...]]] = []
         self._safe = True
 
@@ -145,6 +144,12 @@ class PsmEnv(SurgicalGoalEnv):
         tip = np.array([0.0, 0.0, YAW_TO_TIP])
         self.workspaces = [(setup.workspace + tip[:, None]) * s for setup in self.arms_setup]
         self.motion_boxes = [(w[:, 0] - MOTION_MARGIN_LOW, w[:, 1] + MOTION_MARGIN_HIGH) for w in self.workspaces]
+        self._initial_q: list[np.ndarray] = []
+        for i, arm in enumerate(self.arms):
+            q = arm.ik(self._initial_eef(i), tool_down(math.pi / 2))
+            if q is None:
+                raise ValueError(f"{type(self).__name__}: initial EEF pose of arm {i} is out of reach")
+            self._initial_q.append(q)
         self.marker = Marker(self.sim, 0.003 * s)
         self.obj: RigidObject | None = None
         self.objects: list[RigidObject] = []
@@ -175,11 +180,6 @@ class PsmEnv(SurgicalGoalEnv):
     def _reset_task(self) -> None:
         if self.grasp is not None:
             self.grasp.reset()
-        self._initial_q = []
-        for i, arm in enumerate(self.arms):
-            q = arm.ik(self._initial_eef(i), tool_down(math.pi / 2))
-            assert q is not None, "initial EEF pose out of reach"
-            self._initial_q.append(q)
         self._reset_arms()
         self._place_objects()
         self.sim.step(SETTLE_STEPS)
@@ -201,9 +201,11 @@ class PsmEnv(SurgicalGoalEnv):
         """Record what the task needs from the settled scene (e.g. the object's initial height)."""
 
     def _sample_goal(self) -> np.ndarray:
+        """The episode's goal (scaled world units), drawn with ``self.np_random`` after settling."""
         raise NotImplementedError
 
     def _achieved_goal(self) -> np.ndarray:
+        """The point compared with the goal (tip, object centre of mass or waypoint frame)."""
         raise NotImplementedError
 
     def _plan(self) -> None:
