@@ -6,18 +6,17 @@ from typing import ClassVar
 
 import numpy as np
 
-from surgical_envs.objects import Gauze, Tray
-from surgical_envs.psm.env import PsmEnv
+from surgical_envs.objects import Gauze
 from surgical_envs.psm.expert import ArmTarget, ExpertGains, WaypointExpert
+from surgical_envs.psm.tray_task import TrayTask
 
 
-class GauzeRetrieve(PsmEnv):
+class GauzeRetrieve(TrayTask):
     """GauzeRetrieve-v0 (SurRoL): no rotation, gripper active; the observed waypoint is the gauze's own pose.
 
-    Scene: table, tray without pad, gauze (identity orientation) dropped at (2.75 + U(-0.05, 0.05), U(-0.05, 0.05),
-    3.436) scaled. Goal: (2.75 + 0.1 N(0,1), 0.1 N(0,1), 3.626) scaled. The weld forms once the gauze is 2.5 mm (real)
-    above its settled height. Expert: above (+14.5 mm), down (+9.5 mm), close, lift (+14.5 mm), tip to the goal
-    (gain 0.6).
+    Scene: table, tray without pad, gauze dropped with identity orientation. Goal: (2.75 + 0.1 N(0,1), 0.1 N(0,1),
+    3.626) scaled. The weld forms once the gauze is 2.5 mm (real) above its settled height. Expert: above (+14.5 mm),
+    down (+9.5 mm), close, lift (+14.5 mm), tip to the goal (gain 0.6).
 
     :param render_mode: ``None``, ``"rgb_array"`` or ``"human"``
     """
@@ -25,23 +24,18 @@ class GauzeRetrieve(PsmEnv):
     lock_rotation: ClassVar[bool] = True
     obs_frames: ClassVar[tuple[int, ...]] = (-1,)
     start_height: ClassVar[str] = "mid"
-    TRAY_POSITION = (0.55, 0.0, 0.6781)
+    tray_position: ClassVar[tuple[float, float, float]] = (0.55, 0.0, 0.6781)
+    tray_pad: ClassVar[bool] = False
 
-    def _build_objects(self) -> None:
-        self.tray = Tray(self.sim, self.scaling, self.TRAY_POSITION, pad=False)
-        self.fixtures.append(self.tray.body)
+    def _make_item(self) -> Gauze:
         self.gauze = Gauze(self.sim, self.scaling)
-        self.objects.append(self.gauze)
-        self.obj = self.gauze
+        return self.gauze
 
     def _make_expert(self) -> WaypointExpert:
         return WaypointExpert(self.scaling, ExpertGains(gain=0.6, position_tolerance=1e-4), np.array([0, 0, 0, 0, -0.5]))
 
     def _place_objects(self) -> None:
-        rng = self.np_random
-        x = 0.55 * self.scaling + rng.uniform(-0.05, 0.05)
-        y = rng.uniform(-0.05, 0.05)
-        self.gauze.place(np.array([x, y, 3.436]), (0.0, 0.0, 0.0, 1.0))
+        self.gauze.place(self._drop_position(), (0.0, 0.0, 0.0, 1.0))
 
     def _after_settle(self) -> None:
         self._start_z = float(self.gauze.com_pose()[0][2])

@@ -8,36 +8,28 @@ from typing import ClassVar
 import numpy as np
 import pybullet as pb
 
-from surgical_envs.objects import Needle, Tray
-from surgical_envs.psm.env import PsmEnv
+from surgical_envs.objects import Needle
 from surgical_envs.psm.expert import ArmTarget, ExpertGains, WaypointExpert, grasp_yaw
+from surgical_envs.psm.tray_task import TrayTask
 
 
-class NeedleTask(PsmEnv):
-    """Scene of the needle tasks: table, tray with pad, needle dropped at a random pose and settled.
-
-    The needle's frame origin (arc centre) is dropped at (2.75 + U(-0.05, 0.05), U(-0.05, 0.05), 3.436) scaled with
-    yaw U(-90, 90) deg; the offsets are in scaled units as in SurRoL (1 cm real).
+class NeedleTask(TrayTask):
+    """Scene of the needle tasks: table, tray with pad, the needle (arc centre) dropped with yaw U(-90, 90) deg.
 
     :param render_mode: ``None``, ``"rgb_array"`` or ``"human"``
     """
 
-    TRAY_POSITION = (0.55, 0.0, 0.6751)
+    tray_position: ClassVar[tuple[float, float, float]] = (0.55, 0.0, 0.6751)
+    tray_pad: ClassVar[bool] = True
 
-    def _build_objects(self) -> None:
-        self.tray = Tray(self.sim, self.scaling, self.TRAY_POSITION, pad=True)
-        self.fixtures.append(self.tray.body)
+    def _make_item(self) -> Needle:
         self.needle = Needle(self.sim, self.scaling)
-        self.objects.append(self.needle)
-        if self.has_object:
-            self.obj = self.needle
+        return self.needle
 
     def _place_objects(self) -> None:
-        rng = self.np_random
-        x = 0.55 * self.scaling + rng.uniform(-0.05, 0.05)
-        y = rng.uniform(-0.05, 0.05)
-        yaw = rng.uniform(-math.pi / 2, math.pi / 2)
-        self.needle.place(np.array([x, y, 3.436]), pb.getQuaternionFromEuler((0.0, 0.0, yaw)))
+        position = self._drop_position()
+        yaw = self.np_random.uniform(-math.pi / 2, math.pi / 2)
+        self.needle.place(position, pb.getQuaternionFromEuler((0.0, 0.0, yaw)))
 
     def _mid_arc(self) -> np.ndarray:
         return np.asarray(self.needle.frame_pose(1)[0])
