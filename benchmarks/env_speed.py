@@ -20,6 +20,7 @@ import statistics
 import time
 
 import gymnasium as gym
+
 import surgical_envs
 
 REFERENCE = "PandaPickAndPlace-v3"

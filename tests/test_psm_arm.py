@@ -6,6 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pybullet as pb
 import pytest
+
 import surgical_envs  # noqa: F401  (registers the ids)
 from surgical_envs.psm import kinematics
 from surgical_envs.psm.arm import JAW_OPEN, Psm

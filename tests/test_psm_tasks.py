@@ -10,9 +10,10 @@ import gymnasium as gym
 import numpy as np
 import pybullet as pb
 import pytest
-import surgical_envs  # noqa: F401  (registers the ids)
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import surgical_envs  # noqa: F401  (registers the ids)
 from surgical_envs.base import InvalidActionError
 from surgical_envs.objects import Needle
 

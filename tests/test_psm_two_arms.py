@@ -5,6 +5,7 @@ from typing import ClassVar
 
 import numpy as np
 import pytest
+
 from surgical_envs.psm.env import PSM1, ArmSetup
 from surgical_envs.tasks.needle_pick import NeedlePick
 
