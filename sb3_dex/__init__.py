@@ -3,6 +3,7 @@
 import logging
 
 from sb3_dex.buffers import DemoHerReplayBuffer, DemoReplayBuffer, DemoSamples
+from sb3_dex.compat import surrol as _surrol  # noqa: F401  (registers the SurRoL/<Task>-v0 ids; SurRoL loads lazily)
 from sb3_dex.demos import Demonstrations, Episode, collect_demonstrations
 from sb3_dex.dex import DEX, DEXPolicy
 from sb3_dex.estimators import BCExpert, ExpertEstimator, KNNExpert

@@ -14,10 +14,13 @@ import os
 from collections.abc import Iterable
 from typing import Any, ClassVar, Literal
 
+import gymnasium as gym
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from gymnasium.envs.registration import EnvSpec
 from gymnasium.envs.registration import registry as gym_registry
+from gymnasium.wrappers import TimeLimit
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
@@ -195,7 +198,7 @@ class DemoLearningMixin:
             kwargs = dict(spec.kwargs or {})
             kwargs.pop("render_mode", None)
             demos, path, collected = cached_demonstrations(
-                spec.id, self.n_demos, seed, kwargs, self.demo_cache_dir, progress_bar=self.verbose > 0
+                spec.id, self.n_demos, seed, kwargs, self.demo_cache_dir, self.verbose > 0, self._single_instance_env(spec)
             )
             logger.info(
                 "%s: no demonstrations were given; %s %d episodes of the scripted expert of %s (seed %d): %s",
@@ -217,6 +220,17 @@ class DemoLearningMixin:
             f"{name} needs demonstrations: pass demonstrations=<file or episodes>, or use a registered env with a "
             "scripted expert (expert_action(obs)) so they can be collected automatically"
         )
+
+    def _single_instance_env(self, spec: EnvSpec) -> gym.Env | None:
+        """The training env itself, to collect with, when its class allows one instance per process (SurRoL's):
+        making a second one would be refused. It is re-wrapped in a time limit only, so Monitor does not count demos."""
+        base = self.env.unwrapped
+        if not isinstance(base, DummyVecEnv):
+            return None
+        env = base.envs[0].unwrapped
+        if not getattr(env, "single_instance_per_process", False):
+            return None
+        return TimeLimit(env, spec.max_episode_steps) if spec.max_episode_steps else env
 
     # ------------------------------------------------------------------------------------------ training
     def _update_normalizer(self) -> None:

@@ -27,6 +27,28 @@ class InvalidActionError(ValueError):
     """An action of the wrong shape, or one holding NaN or infinity."""
 
 
+def check_action(action: Any, action_space: spaces.Box, owner: str) -> np.ndarray:
+    """``action`` as a float64 array of the action space's shape, or :class:`InvalidActionError` saying what is wrong.
+
+    :param action: the action given to ``step``
+    :param action_space: the env's action space
+    :param owner: the env's name, for the message
+    """
+    try:
+        arr = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InvalidActionError(f"{owner}: action must be numeric, got {action!r}") from exc
+    expected = action_space.shape
+    if arr.shape != expected:
+        if arr.size == int(np.prod(expected)) and arr.ndim <= 2:
+            arr = arr.reshape(expected)
+        else:
+            raise InvalidActionError(f"{owner}: action must have shape {expected}, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InvalidActionError(f"{owner}: action holds NaN or infinity: {arr}")
+    return arr
+
+
 class SurgicalEnv(gym.Env):
     """A task in its own PyBullet world.
 
@@ -100,18 +122,7 @@ class SurgicalEnv(gym.Env):
 
     def _check_action(self, action: Any) -> np.ndarray:
         """Reject malformed actions with a clear message; clip in-range ones as SurRoL does."""
-        try:
-            arr = np.asarray(action, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise InvalidActionError(f"{type(self).__name__}: action must be numeric, got {action!r}") from exc
-        expected = self.action_space.shape
-        if arr.shape != expected:
-            if arr.size == int(np.prod(expected)) and arr.ndim <= 2:
-                arr = arr.reshape(expected)
-            else:
-                raise InvalidActionError(f"{type(self).__name__}: action must have shape {expected}, got shape {arr.shape}")
-        if not np.all(np.isfinite(arr)):
-            raise InvalidActionError(f"{type(self).__name__}: action holds NaN or infinity: {arr}")
+        arr = check_action(action, self.action_space, type(self).__name__)
         return np.clip(arr, self.action_space.low, self.action_space.high)
 
     def render(self) -> np.ndarray | None:

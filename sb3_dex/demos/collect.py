@@ -187,6 +187,7 @@ def cached_demonstrations(
     env_kwargs: dict[str, Any] | None = None,
     cache_dir: str | os.PathLike[str] | None = None,
     progress_bar: bool = True,
+    env: gym.Env | None = None,
 ) -> tuple[Demonstrations, Path, bool]:
     """Load demos from the cache, or collect and cache them.
 
@@ -194,6 +195,14 @@ def cached_demonstrations(
     and the file is written atomically, so a reader never sees a partial file. A cache file that fails to load
     (e.g. from a crashed older version) is collected again.
 
+    :param env_id: gymnasium id of the env
+    :param n_episodes: number of episodes
+    :param seed: seed of the first collection attempt
+    :param env_kwargs: keyword arguments of ``gym.make``
+    :param cache_dir: cache folder (default :func:`default_cache_dir`)
+    :param progress_bar: show a progress bar while collecting
+    :param env: collect with this instance of ``env_id`` instead of making one (for envs that allow only one
+        instance per process)
     :return: the demos, the cache file, and whether they were collected now (False: read from the cache)
     """
     path = cache_path(env_id, n_episodes, seed, env_kwargs, cache_dir)
@@ -203,7 +212,8 @@ def cached_demonstrations(
                 return Demonstrations.load(path), path, False
             except DemoError as exc:
                 logger.warning("Ignoring unreadable demo cache %s (%s); collecting again.", path, exc)
-        demos = collect_demonstrations(env_id, n_episodes, seed=seed, env_kwargs=env_kwargs, progress_bar=progress_bar)
+        source = env if env is not None else env_id
+        demos = collect_demonstrations(source, n_episodes, seed=seed, env_kwargs=env_kwargs, progress_bar=progress_bar)
         demos.save(path)
         return demos, path, True
 

@@ -1,0 +1,1 @@
+"""The ten tasks, one module each, under SurRoL's module names."""

@@ -1,0 +1,9 @@
+"""PegTransfer with SurRoL's sizes."""
+
+from surrol.tasks.psm_env import PsmEnv
+
+
+class PegTransfer(PsmEnv):
+    """PegTransfer: observation 19, goal 3."""
+
+    OBS_DIM = 19
