@@ -188,6 +188,8 @@ class DemoLearningMixin:
 
     def _collect_demonstrations(self) -> Demonstrations:
         seed = self.demo_seed if self.demo_seed is not None else (self.seed if self.seed is not None else 0)
+        # kept in the model file: a reloaded model (e.g. `rl_zoo3.train -i`, which reseeds it) gets the same demos back
+        self.demo_seed = seed
         name = type(self).__name__
         assert self.env is not None
         spec = self.env.get_attr("spec", indices=[0])[0]

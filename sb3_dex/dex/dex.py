@@ -68,7 +68,8 @@ class DEX(DemoLearningMixin, TD3):
     :param demo_batch_size: size of the demo minibatch drawn per gradient step
     :param demonstrations: demo file, :class:`~sb3_dex.demos.Demonstrations`, list of episodes, or ``None`` (collect)
     :param n_demos: episodes to collect when ``demonstrations`` is None (paper: 100)
-    :param demo_seed: seed of the demo collection (default: the model's seed, else 0)
+    :param demo_seed: seed of the demo collection (default: the model's seed, else 0; the seed used is saved with the
+        model, so a reloaded model collects, or loads from the cache, the same episodes)
     :param demo_cache_dir: folder of the demo cache (default ``$SB3_DEX_CACHE_DIR`` or ``~/.cache/sb3_dex/demos``)
     :param trust_demo_file: allow pickle when reading SurRoL-style demo files (only for files you trust)
     :param action_l2: weight of the actor's action penalty ``mean(π(s)²)`` (reference: 1)
