@@ -24,12 +24,12 @@ import gymnasium as gym
 import numpy as np
 import optuna
 import pytest
-import surgical_envs
 import yaml
 from stable_baselines3 import DDPG, SAC, TD3
 from stable_baselines3.common.env_util import make_vec_env
 from test_run import small_dex
 
+import surgical_envs
 from sb3_dex import DEX
 from sb3_dex.zoo import hyperparams_dir, register_all
 from sb3_dex.zoo.__main__ import rewrite_record_video_call
