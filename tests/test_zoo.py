@@ -187,7 +187,8 @@ def wheel(workdir: Path) -> Path:
 @pytest.fixture(scope="module")
 def zoo_python(workdir: Path, wheel: Path) -> Path:
     """The interpreter of a fresh venv with the wheel installed (non-editable) and the test environment's packages."""
-    venv, env = workdir / "venv", dict(os.environ)
+    # without the caller's PYTHONPATH: a source tree on it (with build metadata) would make pip skip the install
+    venv, env = workdir / "venv", {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     run(sys.executable, "-m", "venv", "--without-pip", str(venv), cwd=workdir, env=env)
     python = venv / "bin" / "python"
     where = "import sysconfig; print(sysconfig.get_paths()['purelib'])"
