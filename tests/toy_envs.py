@@ -23,7 +23,7 @@ class PointPickPlace(gym.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, grasp_radius: float = 0.15, threshold: float = 0.1, step_size: float = 0.15):
+    def __init__(self, grasp_radius: float = 0.1, threshold: float = 0.1, step_size: float = 0.15):
         self.grasp_radius = grasp_radius
         self.threshold = threshold
         self.step_size = step_size

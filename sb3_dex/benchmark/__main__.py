@@ -11,6 +11,7 @@ Examples::
 from __future__ import annotations
 
 import argparse
+import ast
 import shlex
 import sys
 from pathlib import Path
@@ -32,15 +33,28 @@ def _cells(args: argparse.Namespace) -> list[Cell]:
     if not (args.algos and args.tasks and args.seeds):
         raise SystemExit("give --preset, or all of --algos, --tasks and --seeds")
     n_demos = [int(n) for n in args.n_demos.split(",")]
+    overrides = dict(_parse_setting(text) for text in args.set)
     return make_cells(
         args.algos.split(","),
         parse_tasks(args.tasks),
         parse_seeds(args.seeds),
         steps=args.steps,
         n_demos=n_demos,
+        overrides=[overrides],
         eval_every=args.eval_every,
         eval_episodes=args.eval_episodes,
     )
+
+
+def _parse_setting(text: str) -> tuple[str, object]:
+    """``key=value`` with a Python literal value (``alpha=1.0``, ``guidance='actor'``); other values stay strings."""
+    key, sep, value = text.partition("=")
+    if not sep or not key.isidentifier():
+        raise SystemExit(f"--set expects key=value, got {text!r}")
+    try:
+        return key, ast.literal_eval(value)
+    except (ValueError, SyntaxError):
+        return key, value
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -58,6 +72,13 @@ def main(argv: list[str] | None = None) -> int:
         cmd.add_argument("--n-demos", default="100", help="comma-separated demo counts (default 100)")
         cmd.add_argument("--eval-every", type=int, default=10_000)
         cmd.add_argument("--eval-episodes", type=int, default=20)
+        cmd.add_argument(
+            "--set",
+            action="append",
+            default=[],
+            metavar="KEY=VALUE",
+            help="constructor argument overriding the algorithm preset (repeatable), e.g. --set alpha=1.0",
+        )
         cmd.add_argument("--results", type=Path, default=Path("results"), help="results folder (default results/)")
         if name == "run":
             cmd.add_argument("--jobs", type=int, default=min(2, cpu_count()), help="parallel worker processes")

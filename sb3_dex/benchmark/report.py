@@ -117,6 +117,13 @@ def iqm_with_ci(matrices: dict[str, np.ndarray], reps: int = 20_000, seed: int =
     return {algo: (float(point[algo][0]), float(interval[algo][0, 0]), float(interval[algo][1, 0])) for algo in matrices}
 
 
+def _domains(tasks: set[str]) -> dict[str, list[str]]:
+    """The paper's domains in its column order, then any other task under "Other"."""
+    known = {domain: [t for t in domain_tasks if t in tasks] for domain, domain_tasks in DOMAINS.items()}
+    other = sorted(tasks - set(TABLE_TASKS))
+    return {domain: ts for domain, ts in {**known, "Other": other}.items() if ts}
+
+
 def _order(algos: Iterable[str]) -> list[str]:
     rank = {name: i for i, name in enumerate(NAMES)}
     return sorted(algos, key=lambda a: (rank.get(a, len(rank)), a))
@@ -126,10 +133,11 @@ def table_one(records: Sequence[dict[str, Any]], reps: int = 20_000) -> tuple[st
     """Markdown laid out like the paper's Table I, and the aggregate numbers behind it."""
     data = select(records)
     algos = _order(data)
-    tasks = [t for t in TABLE_TASKS if any(t in data[a] for a in algos)]
+    domains = _domains({t for a in algos for t in data[a]})
+    tasks = [t for domain_tasks in domains.values() for t in domain_tasks]
     aggregates: dict[str, Any] = {}
     columns: list[tuple[str, Any]] = []
-    for domain, domain_tasks in DOMAINS.items():
+    for domain, domain_tasks in domains.items():
         present = [t for t in domain_tasks if t in tasks]
         if not present:
             continue
@@ -173,7 +181,7 @@ def table_two(records: Sequence[dict[str, Any]]) -> str:
             rows[n_demos] = data
     if len(rows) < 2:
         return ""
-    tasks = [t for t in TABLE_TASKS if any(t in d for d in rows.values())]
+    tasks = [t for ts in _domains({t for d in rows.values() for t in d}).values() for t in ts]
     lines = ["| Demos | " + " | ".join(SHORT.get(t, t) for t in tasks) + " |", "|---" * (len(tasks) + 1) + "|"]
     for n_demos, data in rows.items():
         cells = []
@@ -192,7 +200,7 @@ def plot_curves(records: Sequence[dict[str, Any]], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     data = select(records)
-    tasks = [t for t in TABLE_TASKS if any(t in data[a] for a in data)] or sorted({t for a in data for t in data[a]})
+    tasks = [t for ts in _domains({t for a in data for t in data[a]}).values() for t in ts]
     cols = min(4, len(tasks))
     rows = -(-len(tasks) // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3 * rows), squeeze=False)

@@ -1,0 +1,175 @@
+"""The benchmark: a tiny sweep runs, survives being killed, resumes without redoing work, shares work between
+runners through claims, and the report aggregates exactly the numbers in the result files."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from sb3_dex.benchmark import Cell, make_cells, parse_seeds, parse_tasks, preset_cells
+from sb3_dex.benchmark.cells import Claim, result_path
+from sb3_dex.benchmark.report import load_records, table_one, table_two, write_report
+from sb3_dex.benchmark.train import evaluate
+
+TESTS = Path(__file__).parent
+TINY = ["--tasks", "PointPickPlace-v0", "--steps", "1500", "--n-demos", "2", "--eval-every", "500", "--eval-episodes", "3",
+        "--set", "learning_starts=300", "--set", "gradient_steps=5", "--set", "batch_size=32",
+        "--gym-packages", "toy_envs"]
+
+
+def _env() -> dict[str, str]:
+    return {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")])}
+
+
+def _runner(results: Path, algos: str, seeds: str, jobs: int) -> subprocess.Popen:
+    command = [sys.executable, "-m", "sb3_dex.benchmark", "run", "--algos", algos, "--seeds", seeds, "--jobs", str(jobs),
+               "--results", str(results), *TINY]
+    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=_env(),
+                            start_new_session=True)
+
+
+def _results(folder: Path) -> dict[str, float]:
+    return {p.name: p.stat().st_mtime for p in folder.glob("*.json")}
+
+
+def test_tiny_sweep_is_killed_resumes_and_reports(tmp_path):
+    results = tmp_path / "results"
+    first = _runner(results, "dex,td3", "0-1", jobs=2)
+    deadline = time.time() + 400
+    while not _results(results) and time.time() < deadline:
+        time.sleep(0.5)
+    assert _results(results), "no cell finished in time"
+    os.killpg(first.pid, signal.SIGKILL)  # the runner and its workers, as when a session ends
+    first.wait()
+    done_before = _results(results)
+    assert 1 <= len(done_before) < 4
+
+    second = _runner(results, "dex,td3", "0-1", jobs=2)
+    output, _ = second.communicate(timeout=600)
+    assert second.returncode == 0, output
+    done_after = _results(results)
+    assert len(done_after) == 4, output
+    # finished cells were skipped, not run again
+    for name, mtime in done_before.items():
+        assert done_after[name] == mtime
+    assert "[done 4/4" in output and "sweep finished" in output
+
+    record = json.loads(next(results.glob("dex__*.json")).read_text())
+    assert record["cell"]["algo"] == "dex" and record["cell"]["steps"] == 1500
+    assert [point[0] for point in record["curve"]] == [500, 1000, 1500]
+    assert record["score"] == record["curve"][-1][1]
+    assert {"wall_time_s", "git_revision", "versions", "host", "finished"} <= set(record)
+    assert not (results / "claims").exists() or not list((results / "claims").iterdir())
+
+    out = tmp_path / "report" / "results"
+    report = subprocess.run([sys.executable, "-m", "sb3_dex.benchmark", "report", "--results", str(results),
+                             "--out", str(out), "--reps", "500"], capture_output=True, text=True, env=_env())
+    assert report.returncode == 0, report.stderr
+    text = out.with_suffix(".md").read_text()
+    assert "python -m sb3_dex.benchmark report" in text and "DEX" in text and "TD3+HER" in text
+    scores = [json.loads(p.read_text())["score"] for p in results.glob("dex__*.json")]
+    assert f"{np.mean(scores):.2f} ± {np.std(scores):.2f} (2)" in text
+    assert (out.parent / "results_curves.png").stat().st_size > 1000
+
+
+def test_two_runners_share_a_sweep_without_doing_a_cell_twice(tmp_path):
+    results = tmp_path / "results"
+    runners = [_runner(results, "dex", "0-2", jobs=1) for _ in range(2)]
+    outputs = [runner.communicate(timeout=900)[0] for runner in runners]
+    assert [r.returncode for r in runners] == [0, 0], outputs
+    started = [line.split("started ")[1] for out in outputs for line in out.splitlines() if " started dex__" in line]
+    assert sorted(started) == sorted(set(started)) and len(started) == 3, outputs
+    assert len(_results(results)) == 3
+
+
+def test_claims_are_exclusive_and_dead_owners_are_taken_over(tmp_path):
+    cell = Cell("dex", "PointPickPlace-v0", 0)
+    first, second = Claim(tmp_path, cell), Claim(tmp_path, cell)
+    assert first.acquire() and not second.acquire()
+    first.release()
+    assert second.acquire()
+    # a claim left by a process that no longer exists on this host is stale at once
+    second.path.write_text(f"{os.uname().nodename}:999999")
+    assert Claim(tmp_path, cell).acquire()
+
+
+def test_failed_cell_is_recorded_and_does_not_stop_the_sweep(tmp_path):
+    results = tmp_path / "results"
+    runner = subprocess.run(
+        [sys.executable, "-m", "sb3_dex.benchmark", "run", "--algos", "dex,no_such_algo", "--seeds", "0", "--jobs", "1",
+         "--results", str(results), *TINY],
+        capture_output=True, text=True, env=_env(), timeout=600,
+    )
+    assert runner.returncode == 0, runner.stdout + runner.stderr
+    assert "FAILED no_such_algo" in runner.stdout
+    assert len(list((results / "failures").glob("*.json"))) == 1
+    assert len(_results(results)) == 1
+
+
+def test_cells_and_presets():
+    cells = make_cells(["dex", "td3"], ["NeedlePick-v0"], [0, 1], n_demos=(10, 100), overrides=({}, {"alpha": 1.0}))
+    assert len(cells) == 16 and len({c.name for c in cells}) == 16
+    assert Cell.from_dict(cells[3].to_dict()) == cells[3]
+    assert len(preset_cells("shard-a")) == 3 * 6 * 3
+    assert {c.n_demos for c in preset_cells("table2")} == {10, 25, 50, 75, 100}
+    assert parse_tasks("psm,BiPegTransfer-v0") == ["NeedleReach-v0", "GauzeRetrieve-v0", "NeedlePick-v0",
+                                                   "PegTransfer-v0", "BiPegTransfer-v0"]
+    assert parse_seeds("0-2,5") == [0, 1, 2, 5]
+
+
+class _Constant:
+    def __init__(self, action):
+        self.action = np.asarray(action, dtype=np.float32)
+
+    def predict(self, obs, deterministic=True):
+        return self.action, None
+
+
+def test_evaluation_scores_the_last_step_or_the_mean_reward():
+    # standing still never moves the puck: success 0 at the last step
+    assert evaluate(_Constant([0.0, 0.0, 1.0]), gym.make("PointPickPlace-v0"), 3, seed=0) == 0.0
+    track = gym.make("PointTrack-v0")
+    score = evaluate(_Constant([0.0, 0.0]), track, 2, seed=0)
+    assert -1.0 < score < 1.0  # the mean per-step reward of a task without a success flag
+
+
+def _fake_records(folder: Path, scores: dict[str, dict[str, list[float]]], n_demos: int = 100) -> None:
+    for algo, by_task in scores.items():
+        for task, values in by_task.items():
+            for seed, value in enumerate(values):
+                cell = Cell(algo, task, seed, n_demos=n_demos)
+                record = {"cell": cell.to_dict(), "score": value, "curve": [[50_000, value / 2], [100_000, value]],
+                          "wall_time_s": 60.0, "finished": "2026-12-13T10:00:00", "git_revision": "abc",
+                          "versions": {}, "host": {"name": "h", "platform": "Linux", "cpus": 2, "torch_threads": 1}}
+                result_path(folder, cell).parent.mkdir(parents=True, exist_ok=True)
+                result_path(folder, cell).write_text(json.dumps(record))
+
+
+def test_report_matches_the_result_files(tmp_path):
+    rng = np.random.default_rng(0)
+    tasks = ["NeedleReach-v0", "GauzeRetrieve-v0", "NeedlePick-v0", "PegTransfer-v0", "NeedleRegrasp-v0", "BiPegTransfer-v0"]
+    scores = {algo: {t: list(rng.uniform(low, 1.0, 4).round(2)) for t in tasks} for algo, low in (("dex", 0.6), ("td3", 0.0))}
+    _fake_records(tmp_path, scores)
+    _fake_records(tmp_path, {"dex": {t: [0.1, 0.2, 0.3, 0.4] for t in tasks}}, n_demos=10)
+    records = load_records([tmp_path])
+    table, aggregates = table_one(records, reps=2000)
+    psm = np.array([scores["dex"][t] for t in tasks[:4]]).T
+    flat = np.sort(psm.ravel())
+    expected_iqm = flat[len(flat) // 4 : len(flat) - len(flat) // 4].mean()
+    point, low, high = aggregates["PSM"]["iqm"]["dex"]
+    assert point == pytest.approx(expected_iqm) and low <= point <= high
+    assert "| DEX |" in table and "**PSM IQM**" in table and "**Bi-PSM IQM**" in table
+    assert f"{np.mean(scores['td3']['NeedlePick-v0']):.2f} ± {np.std(scores['td3']['NeedlePick-v0']):.2f} (4)" in table
+    demos_table = table_two(records)
+    assert "| 10 | 0.25 ± 0.11 (4)" in demos_table
+    path = write_report([tmp_path], tmp_path / "out" / "results", "python -m sb3_dex.benchmark report", reps=500)
+    assert "Table II" in path.read_text()
