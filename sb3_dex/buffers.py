@@ -6,10 +6,12 @@ SB3 buffers with a second, separate *demonstration store* (a buffer of the same 
 * ``sample()`` returns the agent batch. By default (``demo_in_replay=True``) the demonstrations also count as
   replay data, as in the DEX reference, whose replay buffer starts pre-filled with the demos: each batch element
   is drawn uniformly from agent and demo transitions together (and demos are never evicted). With
-  ``demo_in_replay=False`` it is exactly the parent class's ``sample()``.
+  ``demo_in_replay=False`` it is exactly the parent class's ``sample()``, which ``sample_agent()`` always is.
 * ``sample_demos()`` draws a demo batch (HER-relabelled like agent data in the HER buffer) together with the
   *next* demo actions, for the critic-target guidance. Only transitions with a successor in their episode are
-  drawn (the reference's ``her_seq`` sampler).
+  drawn (the reference's ``her_seq`` sampler). With ``next_actions=False`` it draws from every demo transition
+  (the reference's ``her`` sampler, used by DDPGBC, CoL, SQIL, AWAC and AMP).
+* ``demo_transitions()`` returns the demos with their original goals, e.g. as a kNN support or a BC data set.
 
 Observations are stored raw and normalised at sample time exactly like agent data (VecNormalize, if any).
 The store is pickled with the buffer, so ``save_replay_buffer``/``load_replay_buffer`` keep the demos.
@@ -18,7 +20,7 @@ The store is pickled with the buffer, so ``save_replay_buffer``/``load_replay_bu
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, NamedTuple
+from typing import Any, Literal, NamedTuple, overload
 
 import numpy as np
 import torch as th
@@ -66,6 +68,8 @@ class _DemoStoreMixin:
 
     demo_store: ReplayBuffer | None
     demo_in_replay: bool
+    #: an agent-only batch (what ``sample()`` returns with ``demo_in_replay=False``), defined by each buffer
+    sample_agent: Callable[[int, VecNormalize | None], Samples]
     _demo_next_index: np.ndarray
     _demo_candidates: np.ndarray
     _device: th.device
@@ -121,40 +125,81 @@ class _DemoStoreMixin:
         self._demo_next_index = next_index
         self._demo_candidates = np.flatnonzero(next_index >= 0)
 
-    def sample_demos(self, batch_size: int, env: VecNormalize | None = None) -> DemoSamples:
-        """A demo batch with next actions (transitions that have a successor in their episode)."""
-        if self.demo_store is None:
-            raise RuntimeError("the buffer holds no demonstrations: call add_demonstrations() first")
+    @overload
+    def sample_demos(
+        self, batch_size: int, env: VecNormalize | None = None, next_actions: Literal[True] = True
+    ) -> DemoSamples: ...
+
+    @overload
+    def sample_demos(self, batch_size: int, env: VecNormalize | None, next_actions: Literal[False]) -> Samples: ...
+
+    @overload
+    def sample_demos(self, batch_size: int, *, next_actions: Literal[False]) -> Samples: ...
+
+    def sample_demos(
+        self, batch_size: int, env: VecNormalize | None = None, next_actions: bool = True
+    ) -> DemoSamples | Samples:
+        """A demo batch, HER-relabelled like agent data in the HER buffer.
+
+        :param batch_size: number of transitions
+        :param env: VecNormalize whose statistics normalise the batch, if any
+        :param next_actions: draw transitions that have a successor in their episode and return
+            :class:`DemoSamples` with their next actions (the reference's ``her_seq`` sampler, for DEX); if False,
+            draw from every demo transition and return SB3's samples type (the reference's ``her`` sampler)
+        """
+        self._check_demos()
+        if not next_actions:
+            index = np.random.randint(0, self.n_demo_transitions, size=batch_size)
+            return self._sample_store(index, env, relabel=True)[0]
         if len(self._demo_candidates) == 0:
             raise RuntimeError("every demonstration episode has a single step: no transition has a next action")
         index = np.random.choice(self._demo_candidates, size=batch_size, replace=True)
         return self._with_next_actions(*self._sample_store(index, env, relabel=True))
 
-    def demo_transitions(self, env: VecNormalize | None = None) -> DemoSamples:
-        """Every demo transition that has a successor, with its original goal and next action (a full kNN support)."""
+    @overload
+    def demo_transitions(self, env: VecNormalize | None = None, next_actions: Literal[True] = True) -> DemoSamples: ...
+
+    @overload
+    def demo_transitions(self, env: VecNormalize | None, next_actions: Literal[False]) -> Samples: ...
+
+    @overload
+    def demo_transitions(self, *, next_actions: Literal[False]) -> Samples: ...
+
+    def demo_transitions(self, env: VecNormalize | None = None, next_actions: bool = True) -> DemoSamples | Samples:
+        """The demo transitions with their original goals (a full kNN support or a supervised data set).
+
+        :param env: VecNormalize whose statistics normalise them, if any
+        :param next_actions: every transition that has a successor, as :class:`DemoSamples` with next actions; if
+            False, every transition (also the last of each episode), as SB3's samples type
+        """
+        self._check_demos()
+        if not next_actions:
+            return self._sample_store(np.arange(self.n_demo_transitions), env, relabel=False)[0]
+        return self._with_next_actions(*self._sample_store(self._demo_candidates, env, relabel=False))
+
+    def _check_demos(self) -> None:
         if self.demo_store is None:
             raise RuntimeError("the buffer holds no demonstrations: call add_demonstrations() first")
-        return self._with_next_actions(*self._sample_store(self._demo_candidates, env, relabel=False))
 
     def _with_next_actions(self, samples: Samples, order: np.ndarray) -> DemoSamples:
         assert self.demo_store is not None
         next_actions = self.demo_store.to_torch(self.demo_store.actions[self._demo_next_index[order], 0])
         return DemoSamples(**samples._asdict(), next_actions=next_actions)
 
-    def _mixed_sample(self, parent_sample: Callable[[int], Samples], batch_size: int, env: VecNormalize | None) -> Samples:
+    def _mixed_sample(self, batch_size: int, env: VecNormalize | None) -> Samples:
         """Draw each element uniformly from agent and demo transitions together."""
         if not self.demo_in_replay or self.demo_store is None:
-            return parent_sample(batch_size)
+            return self.sample_agent(batch_size, env)
         # stored agent transitions (the open episodes, not yet sampleable, are a negligible part of the proportion)
         n_agent = self.size() * self.n_envs  # type: ignore[attr-defined]
         n_demo = self.n_demo_transitions
         from_demos = int(np.random.binomial(batch_size, n_demo / (n_demo + n_agent)))
         if from_demos == 0:
-            return parent_sample(batch_size)
+            return self.sample_agent(batch_size, env)
         demo_part = self.demo_store.sample(from_demos, env=env)  # type: ignore[call-arg]
         if from_demos == batch_size:
             return demo_part
-        return concat_samples(parent_sample(batch_size - from_demos), demo_part)
+        return concat_samples(self.sample_agent(batch_size - from_demos, env), demo_part)
 
     def _make_store(self, size: int) -> ReplayBuffer:
         raise NotImplementedError
@@ -230,7 +275,10 @@ class DemoHerReplayBuffer(_DemoStoreMixin, HerReplayBuffer):
             self.demo_store.set_env(env)
 
     def sample(self, batch_size: int, env: VecNormalize | None = None) -> DictReplayBufferSamples:  # type: ignore[override]
-        return self._mixed_sample(lambda n: HerReplayBuffer.sample(self, n, env), batch_size, env)  # type: ignore[return-value]
+        return self._mixed_sample(batch_size, env)  # type: ignore[return-value]
+
+    def sample_agent(self, batch_size: int, env: VecNormalize | None = None) -> DictReplayBufferSamples:
+        return HerReplayBuffer.sample(self, batch_size, env)
 
     def _make_store(self, size: int) -> HerReplayBuffer:
         return HerReplayBuffer(
@@ -299,7 +347,10 @@ class DemoReplayBuffer(_DemoStoreMixin, ReplayBuffer):
         self._demo_next_index = self._demo_candidates = np.zeros(0, dtype=np.int64)
 
     def sample(self, batch_size: int, env: VecNormalize | None = None) -> ReplayBufferSamples:
-        return self._mixed_sample(lambda n: ReplayBuffer.sample(self, n, env), batch_size, env)  # type: ignore[return-value]
+        return self._mixed_sample(batch_size, env)  # type: ignore[return-value]
+
+    def sample_agent(self, batch_size: int, env: VecNormalize | None = None) -> ReplayBufferSamples:
+        return ReplayBuffer.sample(self, batch_size, env)
 
     def _make_store(self, size: int) -> ReplayBuffer:
         return ReplayBuffer(

@@ -88,6 +88,8 @@ class DEX(DemoLearningMixin, TD3):
         "MlpPolicy": MlpPolicy,
         "MultiInputPolicy": MultiInputPolicy,
     }
+    #: the reference clips DEX's critic target to [-5 / (1 - γ), 0]: the guidance penalty lowers it below the returns
+    target_bound = 5.0
     policy: DEXPolicy
     replay_buffer: DemoHerReplayBuffer | DemoReplayBuffer  # type: ignore[assignment]
 

@@ -1,0 +1,178 @@
+"""DDPGBC: DDPG + HER with a Q-filtered behaviour-cloning term on demonstration batches (the DEX reference's ``ddpgbc``)."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import torch as th
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.noise import ActionNoise
+from stable_baselines3.common.type_aliases import GymEnv, PyTorchObs, Schedule
+
+from sb3_dex.baselines.common import TrainLog, optimize
+from sb3_dex.baselines.td3 import NormalizedDDPG
+from sb3_dex.demo_learning import DemoLearningMixin, DemoSource, TargetClip
+from sb3_dex.dex.policies import DEXPolicy
+from sb3_dex.estimators import action_distance
+
+
+class DDPGBC(DemoLearningMixin, NormalizedDDPG):
+    """
+    DDPGBC: DDPG + HER learning from demonstrations with a Q-filtered behaviour-cloning loss.
+    Paper: Nair et al., "Overcoming Exploration in Reinforcement Learning with Demonstrations", ICRA 2018,
+    https://arxiv.org/abs/1709.10089
+
+    Every gradient step has two rounds, as in the DEX reference, followed by one soft target update:
+
+    1. the replay batch (agent transitions and, by default, the demos: the reference pre-fills its replay buffer
+       with them): a critic step and a plain DDPG actor step;
+    2. a demo batch (HER-relabelled like agent data): a critic step on the demo transitions, and an actor step whose
+       loss adds ``bc_weight · mean(𝟙[Q'(s, a_d) ≥ Q'(s, π(s))] · ‖π(s) - a_d‖² / dim_a)``: behaviour cloning only
+       where the demo action looks at least as good as the policy's to the *target* critic (the Q-filter).
+
+    Both actor losses carry the action penalty ``mean(π(s)²)``; the critic target is clipped to ``[-1/(1-γ), 0]``
+    for sparse {-1, 0} rewards (the reference's [-100, 0]).
+
+    :param policy: policy class or alias (``"MultiInputPolicy"`` for goal envs, ``"MlpPolicy"``)
+    :param env: the environment (gymnasium id, env or VecEnv)
+    :param learning_rate: learning rate of actor and critic (reference: 1e-3)
+    :param buffer_size: replay buffer capacity (agent transitions)
+    :param learning_starts: random-action warm-up steps before learning (reference: 1000)
+    :param batch_size: replay minibatch size (reference: 128)
+    :param tau: soft target update coefficient
+    :param gamma: discount factor
+    :param train_freq: update the model every ``train_freq`` steps (or ``(n, "episode")``)
+    :param gradient_steps: gradient steps per update (reference: 40 per 50-step episode)
+    :param action_noise: exploration noise; ``"auto"``: Gaussian with std 0.1 (the reference's), ``None``: none
+    :param replay_buffer_class: ``None`` picks :class:`~sb3_dex.buffers.DemoHerReplayBuffer` for goal envs and
+        :class:`~sb3_dex.buffers.DemoReplayBuffer` otherwise
+    :param replay_buffer_kwargs: keyword arguments of the replay buffer (e.g. ``n_sampled_goal``, ``demo_in_replay``)
+    :param optimize_memory_usage: SB3's memory-efficient buffer variant (not with HER)
+    :param n_steps: n-step returns (only with SB3's default buffers, so only 1 here)
+    :param bc_weight: weight λ of the behaviour-cloning term (reference: 5)
+    :param q_filter: apply BC only where the target critic prefers the demo action (reference: True)
+    :param demo_batch_size: size of the demo minibatch drawn per gradient step (reference: 128)
+    :param demonstrations: demo file, :class:`~sb3_dex.demos.Demonstrations`, list of episodes, or ``None`` (collect
+        with the env's scripted expert)
+    :param n_demos: episodes to collect when ``demonstrations`` is None (reference: 100)
+    :param demo_seed: seed of the demo collection (default: the model's seed, else 0)
+    :param demo_cache_dir: folder of the demo cache (default ``$SB3_DEX_CACHE_DIR`` or ``~/.cache/sb3_dex/demos``)
+    :param trust_demo_file: allow pickle when reading SurRoL-style demo files (only for files you trust)
+    :param action_l2: weight of the actor's action penalty ``mean(π(s)²)`` (reference: 1)
+    :param target_clip: clip of the critic target (``"auto"``: ``[-1/(1-γ), 0]`` for sparse rewards)
+    :param stats_window_size: window of the rollout statistics
+    :param tensorboard_log: tensorboard log folder
+    :param policy_kwargs: policy keyword arguments (see :class:`~sb3_dex.dex.policies.DEXPolicy`)
+    :param verbose: 0 silent, 1 info, 2 debug
+    :param seed: random seed
+    :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``
+    :param _init_setup_model: build the networks at construction
+    """
+
+    def __init__(
+        self,
+        policy: str | type[DEXPolicy],
+        env: GymEnv | str | None,
+        learning_rate: float | Schedule = 1e-3,
+        buffer_size: int = 1_000_000,
+        learning_starts: int = 1000,
+        batch_size: int = 128,
+        tau: float = 0.005,
+        gamma: float = 0.99,
+        train_freq: int | tuple[int, str] = 50,
+        gradient_steps: int = 40,
+        action_noise: ActionNoise | Literal["auto"] | None = "auto",
+        replay_buffer_class: type[ReplayBuffer] | None = None,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        optimize_memory_usage: bool = False,
+        n_steps: int = 1,
+        bc_weight: float = 5.0,
+        q_filter: bool = True,
+        demo_batch_size: int = 128,
+        demonstrations: DemoSource = None,
+        n_demos: int = 100,
+        demo_seed: int | None = None,
+        demo_cache_dir: str | None = None,
+        trust_demo_file: bool = False,
+        action_l2: float = 1.0,
+        target_clip: TargetClip = "auto",
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ):
+        super().__init__(
+            policy,
+            env,
+            learning_rate=learning_rate,
+            buffer_size=buffer_size,
+            learning_starts=learning_starts,
+            batch_size=batch_size,
+            tau=tau,
+            gamma=gamma,
+            train_freq=train_freq,
+            gradient_steps=gradient_steps,
+            action_noise=action_noise,
+            replay_buffer_class=replay_buffer_class,
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            optimize_memory_usage=optimize_memory_usage,
+            n_steps=n_steps,
+            action_l2=action_l2,
+            target_clip=target_clip,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            policy_kwargs=policy_kwargs,
+            verbose=verbose,
+            seed=seed,
+            device=device,
+            _init_setup_model=False,
+        )
+        self._init_demos(demonstrations, n_demos, demo_seed, demo_cache_dir, trust_demo_file)
+        if not bc_weight >= 0:
+            raise ValueError(f"bc_weight must be >= 0, got {bc_weight}")
+        if demo_batch_size < 1:
+            raise ValueError(f"demo_batch_size must be >= 1, got {demo_batch_size}")
+        self.bc_weight = bc_weight
+        self.q_filter = q_filter
+        self.demo_batch_size = demo_batch_size
+        if _init_setup_model:
+            self._setup_model()
+
+    def train(self, gradient_steps: int, batch_size: int = 128) -> None:
+        self._start_training([self.actor.optimizer, self.critic.optimizer])
+        target_clip = self._critic_target_clip()
+        log = TrainLog()
+        for _ in range(gradient_steps):
+            self._n_updates += 1
+            # round 1: the replay batch, plain DDPG
+            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            log.add(critic_loss=self._critic_step(replay_data, target_clip))
+            actor_loss, _ = self._actor_loss(replay_data.observations)
+            log.add(actor_loss=optimize(self.actor.optimizer, actor_loss))
+            # round 2: a demo batch, DDPG plus the Q-filtered behaviour cloning
+            demo = self._sample_demo_batch()
+            log.add(demo_critic_loss=self._critic_step(demo, target_clip))
+            actor_loss, actions_pi = self._actor_loss(demo.observations)
+            bc_loss, kept = self._bc_loss(demo.observations, demo.actions, actions_pi)
+            log.add(demo_actor_loss=optimize(self.actor.optimizer, actor_loss + self.bc_weight * bc_loss))
+            log.add(bc_loss=bc_loss.item(), q_filter_kept=kept)
+            self._update_targets()
+        log.record(self.logger, n_updates=self._n_updates)
+
+    def _bc_loss(self, observations: PyTorchObs, demo_actions: th.Tensor, actions_pi: th.Tensor) -> tuple[th.Tensor, float]:
+        """``mean(mask · ‖π(s) - a_d‖² / dim_a)`` and the fraction of the batch the mask keeps."""
+        distance = action_distance(actions_pi, demo_actions)
+        if not self.q_filter:
+            return distance.mean(), 1.0
+        mask = self.q_filter_mask(observations, demo_actions, actions_pi.detach())
+        return (mask * distance).mean(), mask.mean().item()
+
+    def q_filter_mask(self, observations: PyTorchObs, demo_actions: th.Tensor, policy_actions: th.Tensor) -> th.Tensor:
+        """1 where the target critic values the demo action at least as much as the policy's, else 0 (shape ``(B,)``)."""
+        with th.no_grad():
+            q_demo = self.critic_target.q1_forward(observations, demo_actions)  # type: ignore[arg-type]
+            q_policy = self.critic_target.q1_forward(observations, policy_actions)  # type: ignore[arg-type]
+        return (q_demo >= q_policy).float().squeeze(1)

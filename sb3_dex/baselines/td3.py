@@ -1,0 +1,293 @@
+"""TD3 + HER and DDPG + HER with the policy's observation normaliser: the pure-RL deterministic baselines."""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar, Literal, TypeVar
+
+import torch as th
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.noise import ActionNoise
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, PyTorchObs, Schedule
+from stable_baselines3.common.utils import polyak_update
+from stable_baselines3.td3.td3 import TD3
+from torch.nn import functional as F
+
+from sb3_dex.baselines.common import TrainLog, exploration_noise, optimize
+from sb3_dex.demo_learning import NormalizedOffPolicyMixin, TargetClip
+from sb3_dex.dex.policies import DEXPolicy
+
+SelfNormalizedTD3 = TypeVar("SelfNormalizedTD3", bound="NormalizedTD3")
+
+
+class NormalizedTD3(NormalizedOffPolicyMixin, TD3):
+    """
+    TD3 (+ HER on goal envs) whose networks read the normalised ``observation ‖ desired_goal`` state.
+    Paper: Fujimoto et al., "Addressing Function Approximation Error in Actor-Critic Methods", ICML 2018.
+
+    The update is SB3's ``TD3.train`` step for step (tested bit for bit against it), plus two options of the DEX
+    reference's DDPG, both off by default: an action penalty ``action_l2 · mean(π(s)²)`` in the actor loss and a clip
+    of the critic target. The normaliser is the one DEX uses (:class:`~sb3_dex.dex.policies.DEXPolicy`), with the
+    same statistics (every stored transition, once per ``train``), so that the comparison with DEX is fair.
+    Goal envs get a :class:`~stable_baselines3.HerReplayBuffer` (future, k = 4) unless told otherwise.
+
+    :param policy: policy class or alias (``"MultiInputPolicy"`` for goal envs, ``"MlpPolicy"``)
+    :param env: the environment (gymnasium id, env or VecEnv)
+    :param learning_rate: learning rate of actor and critics (constant or schedule)
+    :param buffer_size: replay buffer capacity
+    :param learning_starts: random-action warm-up steps before learning (reference: 1000)
+    :param batch_size: minibatch size (reference: 128)
+    :param tau: soft target update coefficient
+    :param gamma: discount factor
+    :param train_freq: update the model every ``train_freq`` steps (or ``(n, "episode")``)
+    :param gradient_steps: gradient steps per update (reference: 40 per 50-step episode)
+    :param action_noise: exploration noise; ``"auto"``: Gaussian with std 0.1 (the reference's), ``None``: none
+    :param replay_buffer_class: ``None``: HerReplayBuffer for goal envs, SB3's default otherwise
+    :param replay_buffer_kwargs: keyword arguments of the replay buffer (e.g. ``n_sampled_goal``)
+    :param optimize_memory_usage: SB3's memory-efficient buffer variant (not with HER)
+    :param n_steps: n-step returns (only with SB3's default buffers)
+    :param policy_delay: update the actor and the targets every ``policy_delay`` critic updates
+    :param target_policy_noise: std of the target-policy smoothing noise
+    :param target_noise_clip: clip of the target-policy smoothing noise
+    :param action_l2: weight of the actor's action penalty ``mean(π(s)²)`` (the DEX reference's DDPG: 1)
+    :param target_clip: clip of the critic target: ``"auto"`` uses ``[-1/(1-γ), 0]`` when all rewards seen before the
+        first update are sparse in {-1, 0}, and no clip otherwise; a ``(low, high)`` pair; or ``None``
+    :param stats_window_size: window of the rollout statistics
+    :param tensorboard_log: tensorboard log folder
+    :param policy_kwargs: policy keyword arguments (see :class:`~sb3_dex.dex.policies.DEXPolicy`; two critics unless
+        ``n_critics`` is given)
+    :param verbose: 0 silent, 1 info, 2 debug
+    :param seed: random seed
+    :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``
+    :param _init_setup_model: build the networks at construction
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": DEXPolicy, "MultiInputPolicy": DEXPolicy}
+    policy: DEXPolicy
+
+    def __init__(
+        self,
+        policy: str | type[DEXPolicy],
+        env: GymEnv | str | None,
+        learning_rate: float | Schedule = 1e-3,
+        buffer_size: int = 1_000_000,
+        learning_starts: int = 1000,
+        batch_size: int = 128,
+        tau: float = 0.005,
+        gamma: float = 0.99,
+        train_freq: int | tuple[int, str] = 50,
+        gradient_steps: int = 40,
+        action_noise: ActionNoise | Literal["auto"] | None = "auto",
+        replay_buffer_class: type[ReplayBuffer] | None = None,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        optimize_memory_usage: bool = False,
+        n_steps: int = 1,
+        policy_delay: int = 2,
+        target_policy_noise: float = 0.2,
+        target_noise_clip: float = 0.5,
+        action_l2: float = 0.0,
+        target_clip: TargetClip = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ):
+        super().__init__(
+            policy,
+            env,  # type: ignore[arg-type]
+            learning_rate=learning_rate,
+            buffer_size=buffer_size,
+            learning_starts=learning_starts,
+            batch_size=batch_size,
+            tau=tau,
+            gamma=gamma,
+            train_freq=train_freq,
+            gradient_steps=gradient_steps,
+            action_noise=None,
+            replay_buffer_class=replay_buffer_class,
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            optimize_memory_usage=optimize_memory_usage,
+            n_steps=n_steps,
+            policy_delay=policy_delay,
+            target_policy_noise=target_policy_noise,
+            target_noise_clip=target_noise_clip,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            policy_kwargs=policy_kwargs,
+            verbose=verbose,
+            seed=seed,
+            device=device,
+            _init_setup_model=False,
+        )
+        self._init_normalized(target_clip, device)
+        self.action_noise = exploration_noise(action_noise, getattr(self, "action_space", None))
+        if action_l2 < 0:
+            raise ValueError(f"action_l2 must be >= 0, got {action_l2}")
+        self.action_l2 = action_l2
+        # TD3's twin critics unless asked otherwise (a new dict: the caller's is not modified)
+        self.policy_kwargs = {"n_critics": 2, **self.policy_kwargs}
+        if _init_setup_model:
+            self._setup_model()
+
+    def train(self, gradient_steps: int, batch_size: int = 128) -> None:
+        self._start_training([self.actor.optimizer, self.critic.optimizer])
+        target_clip = self._critic_target_clip()
+        log = TrainLog()
+        for _ in range(gradient_steps):
+            self._n_updates += 1
+            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            log.add(critic_loss=self._critic_step(replay_data, target_clip))
+            if self._n_updates % self.policy_delay == 0:
+                actor_loss, _ = self._actor_loss(replay_data.observations)
+                log.add(actor_loss=optimize(self.actor.optimizer, actor_loss))
+                self._update_targets()
+        log.record(self.logger, n_updates=self._n_updates)
+
+    # ------------------------------------------------------------------------------------- update steps
+    def _critic_step(self, data: Any, target_clip: tuple[float, float] | None) -> float:
+        """One critic update on a batch towards the TD3 target ``r + γ·min Q'(s', π'(s') + ε)`` (clipped if asked)."""
+        discounts = data.discounts if data.discounts is not None else self.gamma
+        with th.no_grad():
+            noise = data.actions.clone().data.normal_(0, self.target_policy_noise)
+            noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
+            next_actions = (self.actor_target(data.next_observations) + noise).clamp(-1, 1)
+            next_q_values = th.cat(self.critic_target(data.next_observations, next_actions), dim=1)
+            next_q_values, _ = th.min(next_q_values, dim=1, keepdim=True)
+            target_q_values = data.rewards + (1 - data.dones) * discounts * next_q_values
+            if target_clip is not None:
+                target_q_values = target_q_values.clamp(*target_clip)
+        current_q_values = self.critic(data.observations, data.actions)
+        critic_loss = sum(F.mse_loss(current_q, target_q_values) for current_q in current_q_values)
+        return optimize(self.critic.optimizer, critic_loss)  # type: ignore[arg-type]
+
+    def _actor_loss(self, observations: PyTorchObs) -> tuple[th.Tensor, th.Tensor]:
+        """``-mean Q(s, π(s)) + action_l2 · mean(π(s)²)``, and the actions ``π(s)`` (for extra terms)."""
+        actions_pi = self.actor(observations)
+        actor_loss = -self.critic.q1_forward(observations, actions_pi).mean()  # type: ignore[arg-type]
+        if self.action_l2 > 0:
+            actor_loss = actor_loss + self.action_l2 * actions_pi.pow(2).mean()
+        return actor_loss, actions_pi
+
+    def _update_targets(self) -> None:
+        polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+        polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
+        polyak_update(self.critic_batch_norm_stats, self.critic_batch_norm_stats_target, 1.0)
+        polyak_update(self.actor_batch_norm_stats, self.actor_batch_norm_stats_target, 1.0)
+
+    def learn(
+        self: SelfNormalizedTD3,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str | None = None,
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfNormalizedTD3:
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name or type(self).__name__,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )
+
+
+class NormalizedDDPG(NormalizedTD3):
+    """
+    DDPG + HER as in the DEX reference's ``ddpg`` agent.
+    Paper: Lillicrap et al., "Continuous control with deep reinforcement learning", ICLR 2016.
+
+    :class:`NormalizedTD3` with DDPG's settings fixed, as SB3's ``DDPG`` fixes them (one critic, no target-policy
+    smoothing, no policy delay), and the reference's two additions that SB3's DDPG lacks switched on: the action
+    penalty ``mean(π(s)²)`` (weight 1) in the actor loss and the critic-target clip ``[-1/(1-γ), 0] = [-100, 0]`` for
+    sparse {-1, 0} rewards. With ``action_l2=0`` and ``target_clip=None`` the update is SB3's DDPG step for step.
+    It learns without demonstrations; DEX-AC (``DEX(guidance="none")``) is the same update with the demos in replay.
+
+    :param policy: policy class or alias (``"MultiInputPolicy"`` for goal envs, ``"MlpPolicy"``)
+    :param env: the environment (gymnasium id, env or VecEnv)
+    :param learning_rate: learning rate of actor and critic (reference: 1e-3)
+    :param buffer_size: replay buffer capacity
+    :param learning_starts: random-action warm-up steps before learning (reference: 1000)
+    :param batch_size: minibatch size (reference: 128)
+    :param tau: soft target update coefficient (reference: 0.005)
+    :param gamma: discount factor (reference: 0.99)
+    :param train_freq: update the model every ``train_freq`` steps (or ``(n, "episode")``)
+    :param gradient_steps: gradient steps per update (reference: 40 per 50-step episode)
+    :param action_noise: exploration noise; ``"auto"``: Gaussian with std 0.1 (the reference's), ``None``: none
+    :param replay_buffer_class: ``None``: HerReplayBuffer for goal envs, SB3's default otherwise
+    :param replay_buffer_kwargs: keyword arguments of the replay buffer (reference: future strategy, k = 4)
+    :param optimize_memory_usage: SB3's memory-efficient buffer variant (not with HER)
+    :param n_steps: n-step returns (only with SB3's default buffers)
+    :param action_l2: weight of the actor's action penalty ``mean(π(s)²)`` (reference: 1)
+    :param target_clip: clip of the critic target (``"auto"``: ``[-1/(1-γ), 0]`` for sparse rewards, see
+        :class:`NormalizedTD3`)
+    :param stats_window_size: window of the rollout statistics
+    :param tensorboard_log: tensorboard log folder
+    :param policy_kwargs: policy keyword arguments (see :class:`~sb3_dex.dex.policies.DEXPolicy`)
+    :param verbose: 0 silent, 1 info, 2 debug
+    :param seed: random seed
+    :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``
+    :param _init_setup_model: build the networks at construction
+    """
+
+    def __init__(
+        self,
+        policy: str | type[DEXPolicy],
+        env: GymEnv | str | None,
+        learning_rate: float | Schedule = 1e-3,
+        buffer_size: int = 1_000_000,
+        learning_starts: int = 1000,
+        batch_size: int = 128,
+        tau: float = 0.005,
+        gamma: float = 0.99,
+        train_freq: int | tuple[int, str] = 50,
+        gradient_steps: int = 40,
+        action_noise: ActionNoise | Literal["auto"] | None = "auto",
+        replay_buffer_class: type[ReplayBuffer] | None = None,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        optimize_memory_usage: bool = False,
+        n_steps: int = 1,
+        action_l2: float = 1.0,
+        target_clip: TargetClip = "auto",
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ):
+        super().__init__(
+            policy,
+            env,
+            learning_rate=learning_rate,
+            buffer_size=buffer_size,
+            learning_starts=learning_starts,
+            batch_size=batch_size,
+            tau=tau,
+            gamma=gamma,
+            train_freq=train_freq,
+            gradient_steps=gradient_steps,
+            action_noise=action_noise,
+            replay_buffer_class=replay_buffer_class,
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            optimize_memory_usage=optimize_memory_usage,
+            n_steps=n_steps,
+            # SB3's DDPG settings: its smoothing noise is drawn and then clipped to 0
+            policy_delay=1,
+            target_policy_noise=0.1,
+            target_noise_clip=0.0,
+            action_l2=action_l2,
+            target_clip=target_clip,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            policy_kwargs={"n_critics": 1, **(policy_kwargs or {})},
+            verbose=verbose,
+            seed=seed,
+            device=device,
+            _init_setup_model=_init_setup_model,
+        )
