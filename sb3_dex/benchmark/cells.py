@@ -194,6 +194,11 @@ class Claim:
         if self.path.exists():
             os.utime(self.path)
 
+    def clear_if_stale(self) -> None:
+        """Remove a claim its runner left behind (e.g. killed right after the cell's result was written)."""
+        if self.path.exists() and self._stale():
+            self._remove()
+
     def release(self) -> None:
         if self._owned():
             self._remove()

@@ -69,19 +69,35 @@ def _key(record: dict[str, Any]) -> tuple[str, str, int]:
     return cell["algo"], cell["task"], int(cell["seed"])
 
 
-def select(
-    records: Sequence[dict[str, Any]], steps: int | None = None, n_demos: int = 100, overrides: dict[str, Any] | None = None
-) -> dict[str, dict[str, dict[int, dict[str, Any]]]]:
-    """records[algo][task][seed] for one setting (default: the paper's, 100 demos, no overrides)."""
-    if steps is None and records:
-        counts = defaultdict(int)
-        for record in records:
-            counts[record["cell"]["steps"]] += 1
-        steps = max(counts, key=lambda s: (counts[s], s))
-    out: dict[str, dict[str, dict[int, dict[str, Any]]]] = defaultdict(lambda: defaultdict(dict))
+def main_setting(records: Sequence[dict[str, Any]]) -> tuple[int, int, dict[str, Any]]:
+    """(steps, n_demos, overrides) of Table I: the paper's (100 demos, no overrides) at the most common step count
+    when such runs exist, else the most common setting."""
+    counts: dict[tuple[int, int, str], int] = defaultdict(int)
     for record in records:
         cell = record["cell"]
-        if cell["steps"] != steps or cell["overrides"] != (overrides or {}):
+        counts[(cell["steps"], cell["n_demos"], json.dumps(cell["overrides"], sort_keys=True))] += 1
+    paper = {key: n for key, n in counts.items() if key[1] == 100 and key[2] == "{}"}
+    steps, n_demos, overrides = max(paper or counts, key=lambda key: (counts[key], key[0]))
+    return steps, n_demos, json.loads(overrides)
+
+
+def select(
+    records: Sequence[dict[str, Any]],
+    steps: int | None = None,
+    n_demos: int | None = None,
+    overrides: dict[str, Any] | None = None,
+) -> dict[str, dict[str, dict[int, dict[str, Any]]]]:
+    """records[algo][task][seed] for one setting (unspecified parts: those of :func:`main_setting`)."""
+    out: dict[str, dict[str, dict[int, dict[str, Any]]]] = defaultdict(lambda: defaultdict(dict))
+    if not records:
+        return out
+    default_steps, default_demos, default_overrides = main_setting(records)
+    steps = default_steps if steps is None else steps
+    n_demos = default_demos if n_demos is None else n_demos
+    overrides = default_overrides if overrides is None else overrides
+    for record in records:
+        cell = record["cell"]
+        if cell["steps"] != steps or cell["overrides"] != overrides:
             continue
         if cell["n_demos"] != n_demos and _uses_demos(record):
             continue
@@ -268,6 +284,7 @@ def write_report(folders: Sequence[Path], out: Path, command: str, reps: int = 2
     if not records:
         raise FileNotFoundError(f"no result files under {', '.join(map(str, folders))}")
     table, aggregates = table_one(records, reps)
+    setting = main_setting(records)
     table2 = table_two(records)
     out.parent.mkdir(parents=True, exist_ok=True)
     curves, intervals = out.parent / f"{out.name}_curves.png", out.parent / f"{out.name}_iqm.png"
@@ -292,7 +309,8 @@ def write_report(folders: Sequence[Path], out: Path, command: str, reps: int = 2
         "seeds); IQM columns show the interquartile mean over runs × tasks with its 95% stratified-bootstrap "
         f"confidence interval (rliable, {reps} replications).",
         "",
-        "## Table I: success after training",
+        f"## Table I: success after {setting[0]} env steps, {setting[1]} demonstrations"
+        + (f", settings {setting[2]}" if setting[2] else ""),
         "",
         table,
         "",

@@ -77,6 +77,9 @@ def run_sweep(
     results.mkdir(parents=True, exist_ok=True)
     demo_cache = demo_cache or results / "demos"
     todo = [cell for cell in cells if not is_done(results, cell)]
+    for cell in cells:
+        if cell not in todo:
+            Claim(results, cell).clear_if_stale()
     progress = Progress(len(cells), len(cells) - len(todo), jobs, stream)
     progress.say(f"starting {len(todo)} cells with {jobs} {backend} workers, results in {results}")
     if backend == "ray":
@@ -98,6 +101,7 @@ def run_sweep(
                     cell = pending.pop(0)
                     claim = Claim(results, cell)
                     if is_done(results, cell):
+                        claim.clear_if_stale()
                         progress.done += 1
                         continue
                     if not claim.acquire():
