@@ -631,3 +631,13 @@ def test_sb3_dex_zoo_wrapper_trains_from_the_source_tree_without_the_hook(workdi
     result = run(sys.executable, "-m", "sb3_dex.zoo", "train", *arguments, cwd=cwd, env=env)
     assert "Saving to logs/dex/PointPickPlace-v0_1" in result.stdout
     assert "python -m sb3_dex.zoo train" in (run_folders(cwd / "logs")[0] / "PointPickPlace-v0" / "command.txt").read_text()
+
+
+def test_baselines_are_registered_under_their_own_names():
+    from sb3_dex.baselines import AMP, DDPGBC, NormalizedSAC
+    from sb3_dex.zoo.registry import registered_algorithms
+
+    names = registered_algorithms()
+    assert names["ddpgbc"] is DDPGBC and names["amp"] is AMP and names["sac_norm"] is NormalizedSAC
+    # rl-zoo3's own ddpg/td3/sac stay SB3's; abstract bases are not algorithms
+    assert not {"ddpg", "td3", "sac", "imitationalgorithm"} & set(names)

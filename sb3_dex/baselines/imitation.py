@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from abc import abstractmethod
-from typing import Any, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 import torch as th
 from gymnasium import spaces
@@ -42,6 +42,9 @@ class ImitationAlgorithm(DemoLearningMixin, OffPolicyAlgorithm):
     :param seed: random seed
     :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``
     """
+
+    #: a base class, not an algorithm of its own: not registered with rl-zoo3
+    zoo_name: ClassVar[str | None] = None
 
     def __init__(
         self,

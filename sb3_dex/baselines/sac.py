@@ -66,6 +66,9 @@ class NormalizedSAC(NormalizedOffPolicyMixin, SAC):
     :param _init_setup_model: build the networks at construction
     """
 
+    #: rl-zoo3 name (``sac`` is SB3's own SAC)
+    zoo_name: ClassVar[str | None] = "sac_norm"
+
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
         "MlpPolicy": NormalizedSACPolicy,
         "MultiInputPolicy": NormalizedSACPolicy,

@@ -62,6 +62,9 @@ class NormalizedTD3(NormalizedOffPolicyMixin, TD3):
     :param _init_setup_model: build the networks at construction
     """
 
+    #: rl-zoo3 name (``td3`` is SB3's own TD3)
+    zoo_name: ClassVar[str | None] = "td3_norm"
+
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": DEXPolicy, "MultiInputPolicy": DEXPolicy}
     policy: DEXPolicy
 
@@ -233,6 +236,8 @@ class NormalizedDDPG(NormalizedTD3):
     :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``
     :param _init_setup_model: build the networks at construction
     """
+
+    zoo_name: ClassVar[str | None] = "ddpg_norm"
 
     def __init__(
         self,

@@ -30,7 +30,8 @@ _loaded: dict[str, type[BaseAlgorithm]] | None = None
 
 def zoo_name(algorithm: type[BaseAlgorithm]) -> str:
     """The ``--algo`` name of an exported algorithm class: its ``zoo_name`` attribute, else its lower-case name."""
-    return str(getattr(algorithm, "zoo_name", algorithm.__name__.lower()))
+    # the class's own attribute only: a subclass (AMP of NormalizedSAC, say) is an algorithm of its own
+    return str(vars(algorithm).get("zoo_name", algorithm.__name__.lower()))
 
 
 def _exported_algorithms(module_name: str) -> Iterator[type[BaseAlgorithm]]:
@@ -39,7 +40,7 @@ def _exported_algorithms(module_name: str) -> Iterator[type[BaseAlgorithm]]:
     module = importlib.import_module(module_name)
     for name in getattr(module, "__all__", ()):
         value = getattr(module, name, None)
-        if isinstance(value, type) and issubclass(value, BaseAlgorithm):
+        if isinstance(value, type) and issubclass(value, BaseAlgorithm) and vars(value).get("zoo_name", "") is not None:
             yield value
 
 
