@@ -3,45 +3,28 @@
 import gc
 import math
 import os
-import statistics
-import warnings
 
 import gymnasium as gym
 import numpy as np
 import pybullet as pb
 import pytest
-from gymnasium.utils.env_checker import check_env as gym_check_env
-from stable_baselines3.common.env_checker import check_env as sb3_check_env
+from psm_checks import (
+    check_adversarial_actions,
+    check_bad_actions,
+    check_determinism,
+    check_env_passes,
+    check_expert_fidelity,
+    check_reward,
+    rollout,
+    run_expert,
+)
 
-import surgical_envs  # noqa: F401  (registers the ids)
-from surgical_envs.base import InvalidActionError
 from surgical_envs.objects import Needle
 
 TASKS = ["NeedleReach-v0", "GauzeRetrieve-v0", "NeedlePick-v0", "PegTransfer-v0"]
 OBS_DIM = {"NeedleReach-v0": 7, "GauzeRetrieve-v0": 19, "NeedlePick-v0": 19, "PegTransfer-v0": 19}
 #: SurRoL's median first-success step of its scripted experts
 SURROL_FIRST_SUCCESS = {"NeedleReach-v0": 19, "GauzeRetrieve-v0": 34, "NeedlePick-v0": 40, "PegTransfer-v0": 34}
-
-
-def run_expert(env: gym.Env, seed: int) -> tuple[float, int | None]:
-    """Success at the last of 50 steps and the first successful step (1-based) of one expert episode."""
-    obs, _ = env.reset(seed=seed)
-    first = None
-    info = {"is_success": 0.0}
-    for t in range(50):
-        obs, _, _, _, info = env.step(env.unwrapped.expert_action(obs))
-        if first is None and info["is_success"]:
-            first = t + 1
-    return info["is_success"], first
-
-
-def rollout(env: gym.Env, seed: int, actions: np.ndarray) -> np.ndarray:
-    obs, _ = env.reset(seed=seed)
-    out = [np.concatenate([obs["observation"], obs["desired_goal"]])]
-    for a in actions:
-        obs, *_ = env.step(a)
-        out.append(np.concatenate([obs["observation"], obs["desired_goal"]]))
-    return np.array(out)
 
 
 @pytest.mark.parametrize("task", TASKS)
@@ -59,31 +42,14 @@ def test_spaces_and_observation(task):
 
 @pytest.mark.parametrize("task", TASKS)
 def test_check_env(task):
-    env = gym.make(task).unwrapped
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # infinite observation bounds, as in SurRoL
-        gym_check_env(env, skip_render_check=True)
-        sb3_check_env(env, warn=False)
-    env.close()
+    check_env_passes(task)
 
 
 @pytest.mark.parametrize("task", TASKS)
 def test_reward_matches_success_and_is_vectorised(task):
-    env = gym.make(task)
-    obs, _ = env.reset(seed=1)
-    u = env.unwrapped
-    for _ in range(3):
-        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
-        assert reward == info["is_success"] - 1.0
-        assert reward == u.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)
-        assert not terminated and not truncated
-    g = obs["desired_goal"]
-    achieved = g + np.array([[0.0, 0.0, 0.0], [0.02, 0.0, 0.0], [0.0, 0.0, 0.03], [1.0, 0.0, 0.0]])
-    rewards = u.compute_reward(achieved, np.tile(g, (4, 1)), [{}] * 4)
-    assert rewards.shape == (4,)
     # within 5 mm real (0.025 scaled); PegTransfer bounds z separately by 4 mm real (0.02 scaled)
-    np.testing.assert_array_equal(rewards, [0.0, 0.0, -1.0, -1.0])
-    env.close()
+    offsets = np.array([[0.0, 0.0, 0.0], [0.02, 0.0, 0.0], [0.0, 0.0, 0.03], [1.0, 0.0, 0.0]])
+    check_reward(task, offsets, [0.0, 0.0, -1.0, -1.0])
 
 
 def test_peg_transfer_success_rule():
@@ -174,7 +140,7 @@ def test_weld_released_when_fingers_lose_the_object(monkeypatch):
 def test_expert_small_sample(task):
     env = gym.make(task)
     for seed in range(3):
-        success, _ = run_expert(env, seed)
+        success, _, _ = run_expert(env, seed)
         assert success == 1.0, f"{task} seed {seed}"
     env.close()
 
@@ -182,46 +148,17 @@ def test_expert_small_sample(task):
 @pytest.mark.slow
 @pytest.mark.parametrize("task", TASKS)
 def test_expert_success_and_fidelity(task):
-    env = gym.make(task)
-    results = [run_expert(env, seed) for seed in range(200)]
-    env.close()
-    success = np.mean([r[0] for r in results])
-    median_first = statistics.median(r[1] for r in results if r[1] is not None)
-    print(f"{task}: success {success:.3f}, median first success {median_first}")
-    assert success >= 0.98
-    assert abs(median_first - SURROL_FIRST_SUCCESS[task]) <= 0.25 * SURROL_FIRST_SUCCESS[task]
+    check_expert_fidelity(task, 200, 0.98, SURROL_FIRST_SUCCESS[task])
 
 
 @pytest.mark.parametrize("task", TASKS)
 def test_bad_actions(task):
-    env = gym.make(task)
-    env.reset(seed=0)
-    with pytest.raises(InvalidActionError, match="shape"):
-        env.step(np.zeros(4))
-    with pytest.raises(InvalidActionError, match="NaN"):
-        env.step(np.array([0.0, np.nan, 0.0, 0.0, 0.0]))
-    with pytest.raises(InvalidActionError, match="numeric"):
-        env.step("left")
-    env.close()
-    # out-of-range actions are clipped: same trajectory as the clipped actions
-    big = np.random.default_rng(0).uniform(-5, 5, (6, 5))
-    a, b = gym.make(task), gym.make(task)
-    np.testing.assert_array_equal(rollout(a, 3, big), rollout(b, 3, np.clip(big, -1, 1)))
-    a.close()
-    b.close()
+    check_bad_actions(task)
 
 
 @pytest.mark.parametrize("task", TASKS)
 def test_determinism(task):
-    actions = np.random.default_rng(1).uniform(-1, 1, (25, 5))
-    a, b = gym.make(task), gym.make(task)
-    # a reused env (other episodes first) replays a seed exactly like a fresh one
-    rollout(a, 100, actions)
-    first = rollout(a, 7, actions)
-    np.testing.assert_array_equal(first, rollout(b, 7, actions))
-    assert not np.array_equal(first[0], rollout(b, 8, actions)[0])
-    a.close()
-    b.close()
+    check_determinism(task, 25)
 
 
 def test_envs_are_isolated():
@@ -266,16 +203,7 @@ def test_create_and_close_200_envs_leaks_nothing():
 
 @pytest.mark.parametrize("task", TASKS)
 def test_adversarial_actions_never_break_the_env(task):
-    env = gym.make(task)
-    rng = np.random.default_rng(3)
-    for episode in range(2):
-        obs, _ = env.reset(seed=episode)
-        for t in range(50):
-            # bang-bang motion, full yaw turns and jaw flips every step
-            action = np.sign(rng.uniform(-1, 1, 5)) * (1.0 if t % 7 else 100.0)
-            obs, *_ = env.step(np.clip(action, -1e3, 1e3))
-            assert all(np.all(np.isfinite(v)) for v in obs.values())
-    env.close()
+    check_adversarial_actions(task, 2, 50)
 
 
 def test_non_finite_state_is_recovered():
@@ -291,6 +219,24 @@ def test_non_finite_state_is_recovered():
     obs, _ = env.reset(seed=1)
     _, _, _, truncated, info = env.step(np.zeros(5))
     assert not truncated and "physics_failure" not in info
+    env.close()
+
+
+def test_non_finite_welded_object_is_recovered():
+    # through the weld the failure reaches the arm, even its fixed base's pose
+    env = gym.make("NeedlePick-v0")
+    u = env.unwrapped
+    obs, _ = env.reset(seed=0)
+    start = obs["observation"].copy()
+    for _ in range(40):
+        obs, *_ = env.step(u.expert_action(obs))
+    assert u.grasp.weld is not None
+    pb.resetBasePositionAndOrientation(u.needle.body, [math.nan, 0.0, 3.5], [0, 0, 0, 1], physicsClientId=u.sim.client)
+    obs, _, _, truncated, info = env.step(np.array([0.0, 0.0, 0.0, 0.0, -1.0]))
+    assert truncated and info["physics_failure"]
+    np.testing.assert_allclose(obs["observation"], start, atol=1e-5)
+    obs, *_ = env.step(np.array([0.0, 0.0, 1.0, 0.0, -1.0]))
+    assert np.all(np.isfinite(obs["observation"]))
     env.close()
 
 

@@ -206,6 +206,12 @@ class Psm:
         self._jaw_target = None
         self.set_jaw(jaw)
 
+    def reset_base(self) -> None:
+        """Put the fixed base back at its pose, at rest: a non-finite state that reaches the arm through a weld makes
+        even a fixed base's pose non-finite, and joint resets alone do not clear it."""
+        pb.resetBasePositionAndOrientation(self.body, self.base_pos.tolist(), _quat(self.base_rot), **self._kw)
+        pb.resetBaseVelocity(self.body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], **self._kw)
+
     def move(self, position: np.ndarray, rotation: np.ndarray) -> bool:
         """Command the EEF to a world pose through the analytic IK.
 

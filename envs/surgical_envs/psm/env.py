@@ -4,7 +4,8 @@ Action (5 per arm; ``a[0:5]`` drives PSM1, ``a[5:10]`` PSM2, processed in that o
 
 1. EEF target = current EEF position + 0.01 S a[0:3] (at most 1 cm real per step), clipped to the motion box
    (workspace W enlarged by 0.02 scaled units in x and y and 0.08 above);
-2. orientation (yaw mode): roll -90 deg and pitch 0 are forced (tool pointing down), yaw += 30 deg a[3], wrapped;
+2. orientation (yaw mode): roll -90 deg and pitch 0 are forced (tool pointing down), yaw += 30 deg a[3], wrapped
+   (NeedleRegrasp's pitch mode turns the pitch instead, see its class);
 3. analytic IK; a solution outside the software joint limits drops the move for this step;
 4. jaw: a[4] < 0 closes (and tries to grasp), a[4] >= 0 opens to 40 deg (and releases).
 
@@ -19,14 +20,16 @@ task here uses x [0.50, 0.60], y [-0.05, 0.05], z [0.675, 0.745] m (+10.2 mm on 
 
 Physics: PyBullet defaults (1/240 s, 50 solver iterations), 48 physics steps per env step, 60 settling steps at reset.
 Two choices differ from SurRoL without changing what an episode does: objects are put to sleep once they have settled
-(Bullet wakes them on contact), and the tool links pass through the fixtures (the arm's motors win against them in
-SurRoL as well; see :meth:`surgical_envs.psm.arm.Psm.ignore_collisions_with`).
+(Bullet wakes them on contact; one held at reset stays awake), and the tool links pass through the fixtures (the arm's
+motors win against them in SurRoL as well; see :meth:`surgical_envs.psm.arm.Psm.ignore_collisions_with`).
 
-Bimanual tasks subclass this with two :class:`ArmSetup` entries (PSM2 stands at (0.05, -0.24, 0.8524) m, yaw -70 deg),
-their own workspaces, ``obs_frames`` with two frames, waypoints of two :class:`~surgical_envs.psm.expert.ArmTarget`
-each and, for NeedleRegrasp's pitch mode, their own :meth:`PsmEnv._target_rotation`. Everything else already handles
-any number of arms: the action is split per arm and processed PSM1 first, the grasp holder is one value shared by
-all arms, and the observation holds each arm's state and each arm's offset to the object.
+Bimanual tasks (NeedleRegrasp, BiPegTransfer) use two :class:`ArmSetup` entries from :func:`two_arms` (PSM2 stands at
+(0.05, -0.24, 0.8524) m, yaw -70 deg) with their own workspaces, ``obs_frames`` with two frames, waypoints of two
+:class:`~surgical_envs.psm.expert.ArmTarget` each and, for NeedleRegrasp's pitch mode, their own
+:meth:`PsmEnv._target_rotation` and ``rotation_axis``. The rest handles any number of arms: the action is split per
+arm and processed PSM1 first, the grasp holder is one value shared by all arms (so a hand-over is "holder opens, then
+the other arm's close activates", in one step when PSM1 is the one that opens), and the observation holds each arm's
+state and each arm's offset to the object. The two arms' tools collide with each other, as in SurRoL.
 """
 
 from __future__ import annotations
@@ -72,6 +75,25 @@ class ArmSetup:
 
 
 PSM1 = ArmSetup((0.05, 0.24, 0.8524), math.radians(-110), WORKSPACE_SINGLE)
+#: PSM2's base in the bimanual tasks: position (unscaled metres) and yaw
+PSM2_BASE = ((0.05, -0.24, 0.8524), math.radians(-70))
+
+
+def two_arms(workspace1: np.ndarray, workspace2: np.ndarray) -> tuple[ArmSetup, ArmSetup]:
+    """PSM1 and PSM2 at SurRoL's bimanual base poses, with their tip workspaces (unscaled metres, (3, 2))."""
+    return ArmSetup(PSM1.position, PSM1.yaw, workspace1), ArmSetup(*PSM2_BASE, workspace2)
+
+
+def euler_rotation(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """Rotation matrix of extrinsic X-Y-Z Euler angles (PyBullet's convention): Rz(yaw) Ry(pitch) Rx(roll)."""
+    cr, sr, cp, sp, cy, sy = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch), math.cos(yaw), math.sin(yaw)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
 
 
 def tool_down(yaw: float) -> np.ndarray:
@@ -113,6 +135,8 @@ class PsmEnv(SurgicalGoalEnv):
     obs_frames: ClassVar[tuple[int, ...]] = ()
     #: initial EEF height: "max" or "mid" of the workspace
     start_height: ClassVar[str] = "max"
+    #: index of the EEF Euler angle that a[3] turns (2: yaw; NeedleRegrasp's pitch mode: 1), read by the expert
+    rotation_axis: ClassVar[int] = 2
 
     distance_threshold = 0.005 * scaling
 
@@ -146,7 +170,7 @@ class PsmEnv(SurgicalGoalEnv):
         self.motion_boxes = [(w[:, 0] - MOTION_MARGIN_LOW, w[:, 1] + MOTION_MARGIN_HIGH) for w in self.workspaces]
         self._initial_q: list[np.ndarray] = []
         for i, arm in enumerate(self.arms):
-            q = arm.ik(self._initial_eef(i), tool_down(math.pi / 2))
+            q = arm.ik(self._initial_eef(i), self._initial_rotation(i))
             if q is None:
                 raise ValueError(f"{type(self).__name__}: initial EEF pose of arm {i} is out of reach")
             self._initial_q.append(q)
@@ -176,6 +200,10 @@ class PsmEnv(SurgicalGoalEnv):
         z = w[2, 1] if self.start_height == "max" else 0.5 * (w[2, 0] + w[2, 1])
         return np.array([w[0, 0], w[1, 1] if arm_index == 0 else w[1, 0], z])
 
+    def _initial_rotation(self, arm_index: int) -> np.ndarray:
+        """Initial EEF orientation: tool pointing down, yaw 90 deg."""
+        return tool_down(math.pi / 2)
+
     # ------------------------------------------------------------------------------------------------ episodes
     def _reset_task(self) -> None:
         if self.grasp is not None:
@@ -183,8 +211,11 @@ class PsmEnv(SurgicalGoalEnv):
         self._reset_arms()
         self._place_objects()
         self.sim.step(SETTLE_STEPS)
+        held = self.grasp.body if self.grasp is not None and self.grasp.holder >= 0 else None
         for obj in self.objects:
-            obj.sleep()
+            # an object held at reset (NeedleRegrasp) hangs on its weld: asleep, it would sag when it wakes
+            if obj.body != held:
+                obj.sleep()
         self._settled = [obj.com_pose() for obj in self.objects]
         self._after_settle()
         self.goal = self._sample_goal()
@@ -269,6 +300,8 @@ class PsmEnv(SurgicalGoalEnv):
         for obj, (pos, orn) in zip(self.objects, self._settled, strict=True):
             obj.set_com_pose(pos, orn)
             obj.sleep()
+        for arm in self.arms:
+            arm.reset_base()
         self._reset_arms()
         for arm in self.arms:
             arm.read()
@@ -307,7 +340,8 @@ class PsmEnv(SurgicalGoalEnv):
         assert self.expert is not None
         o = np.asarray(obs["observation"], dtype=np.float64)
         n = len(self.arms)
-        return self.expert.act([o[7 * i : 7 * i + 3] for i in range(n)], [float(o[7 * i + 5]) for i in range(n)])
+        angles = [float(o[7 * i + 3 + self.rotation_axis]) for i in range(n)]
+        return self.expert.act([o[7 * i : 7 * i + 3] for i in range(n)], angles)
 
     # -------------------------------------------------------------------------------------------------- render
     def _camera(self) -> tuple[list[float], list[float]]:

@@ -1,8 +1,9 @@
 """SurRoL's scripted PSM expert: walk a list of waypoints, one action per step.
 
 For each arm the position part is d = (p_wp - p_eef) / (0.01 S), divided by max|d| when that exceeds 1, times the
-task gain c; the rotation part is the yaw error in radians clipped to a bound (the env turns 30 degrees per unit,
-so the error is used directly as the action, without wrapping, as in SurRoL). A waypoint is done when for every arm
+task gain c; the rotation part is the error of the rotated Euler angle (yaw in yaw mode, pitch in NeedleRegrasp's
+pitch mode) times a gain, clipped to a bound, not wrapped, as in SurRoL. In yaw mode the gain is 1: the env turns
+30 degrees per unit, so the radian error is used directly as the action. A waypoint is done when for every arm
 |a_pos| 0.01 / c (the remaining distance in real metres, before normalisation) and |a_rot| are below the task's
 tolerances; the action computed for it is still emitted. After the last waypoint the expert emits the task's idle
 action.
@@ -21,12 +22,13 @@ class ArmTarget:
 
     :param position: EEF target, scaled world units
     :param jaw: jaw action (only the sign matters to the env: < 0 closes)
-    :param yaw: EEF yaw target (rad), or ``None`` for no rotation
+    :param angle: target of the EEF Euler angle the env rotates (yaw, or pitch in pitch mode; rad), ``None`` for no
+        rotation
     """
 
     position: np.ndarray
     jaw: float
-    yaw: float | None = None
+    angle: float | None = None
 
 
 @dataclass(frozen=True)
@@ -35,14 +37,16 @@ class ExpertGains:
 
     :param gain: position gain c
     :param position_tolerance: completion distance, real metres
-    :param yaw_tolerance: completion bound on |a_rot|
-    :param yaw_clip: bound of the rotation action
+    :param angle_tolerance: completion bound on |a_rot|
+    :param angle_clip: bound of the rotation action
+    :param angle_gain: rotation action per radian of angle error
     """
 
     gain: float
     position_tolerance: float
-    yaw_tolerance: float = 0.01
-    yaw_clip: float = 0.4
+    angle_tolerance: float = 0.01
+    angle_clip: float = 0.4
+    angle_gain: float = 1.0
 
 
 class WaypointExpert:
@@ -65,21 +69,23 @@ class WaypointExpert:
         self.waypoints = waypoints
         self.current = 0
 
-    def act(self, positions: list[np.ndarray], yaws: list[float]) -> np.ndarray:
-        """Action for the arms' observed EEF positions and yaws."""
+    def act(self, positions: list[np.ndarray], angles: list[float]) -> np.ndarray:
+        """Action for the arms' observed EEF positions and rotated Euler angles."""
         if self.current >= len(self.waypoints):
             return self.idle.copy()
         g = self.gains
         action = []
         done = True
-        for target, pos, yaw in zip(self.waypoints[self.current], positions, yaws, strict=True):
+        for target, pos, angle in zip(self.waypoints[self.current], positions, angles, strict=True):
             d = (target.position - pos) / (0.01 * self.scale)
             largest = float(np.max(np.abs(d)))
             if largest > 1.0:
                 d = d / largest
             a_pos = g.gain * d
-            a_rot = 0.0 if target.yaw is None else float(np.clip(target.yaw - yaw, -g.yaw_clip, g.yaw_clip))
-            done &= float(np.linalg.norm(a_pos)) * 0.01 / g.gain < g.position_tolerance and abs(a_rot) < g.yaw_tolerance
+            a_rot = 0.0
+            if target.angle is not None:
+                a_rot = float(np.clip(g.angle_gain * (target.angle - angle), -g.angle_clip, g.angle_clip))
+            done &= float(np.linalg.norm(a_pos)) * 0.01 / g.gain < g.position_tolerance and abs(a_rot) < g.angle_tolerance
             action.extend([*a_pos, a_rot, target.jaw])
         if done:
             self.current += 1

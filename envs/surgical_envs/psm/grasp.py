@@ -60,6 +60,15 @@ class Grasp:
         if self.holder < 0 and all(self.touching(arm_index)):
             self.holder = arm_index
 
+    def attach_to(self, arm_index: int) -> None:
+        """Make an arm the holder and weld the object to it where it is now, skipping the contact test and the lift rule.
+
+        For tasks that start with the object in the jaw (NeedleRegrasp): the weld holds the object while the jaw closes.
+        """
+        self.reset()
+        self.holder = arm_index
+        self._attach(arm_index)
+
     def release(self, arm_index: int) -> None:
         """Jaw command "open" from an arm: if it is the holder, let go."""
         if self.holder == arm_index:
@@ -75,11 +84,12 @@ class Grasp:
             return
         if self.weld is None:
             if lift_reached(self.holder):
-                self._attach(self.arms[self.holder])
+                self._attach(self.holder)
         elif not any(self.touching(self.holder)):
             self.release(self.holder)
 
-    def _attach(self, arm: Psm) -> None:
+    def _attach(self, arm_index: int) -> None:
+        arm = self.arms[arm_index]
         eef_pos, eef_orn = pb.getLinkState(arm.body, arm.EEF_LINK, computeForwardKinematics=True, **self._kw)[4:6]
         obj_pos, obj_orn = pb.getBasePositionAndOrientation(self.body, **self._kw)
         inv_pos, inv_orn = pb.invertTransform(eef_pos, eef_orn)

@@ -39,7 +39,7 @@ class PegTransfer(PsmEnv):
         self.obj = self.blocks[0]
 
     def _make_expert(self) -> WaypointExpert:
-        gains = ExpertGains(gain=0.7, position_tolerance=2e-3, yaw_tolerance=math.radians(2))
+        gains = ExpertGains(gain=0.7, position_tolerance=2e-3, angle_tolerance=math.radians(2))
         return WaypointExpert(self.scaling, gains, np.zeros(5))
 
     def _is_success(self, achieved_goal: np.ndarray, desired_goal: np.ndarray) -> np.ndarray:
