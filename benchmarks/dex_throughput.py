@@ -48,12 +48,14 @@ def build(algo: str, env_id: str, warmup: int, device: str, seed: int) -> TD3:
     return model
 
 
-def time_train(model: TD3, steps: int) -> float:
-    start = time.perf_counter()
+def time_train(model: TD3, steps: int) -> tuple[float, float]:
+    """Gradient steps per second of wall-clock time and of this process's CPU time (the latter is less affected by
+    other load on a shared machine)."""
+    wall, cpu = time.perf_counter(), time.process_time()
     model.train(gradient_steps=steps, batch_size=128)
     if th.cuda.is_available():
         th.cuda.synchronize()
-    return steps / (time.perf_counter() - start)
+    return steps / (time.perf_counter() - wall), steps / (time.process_time() - cpu)
 
 
 def main() -> None:
@@ -73,17 +75,25 @@ def main() -> None:
     models = {algo: build(algo, args.env, args.warmup, args.device, seed=0) for algo in ("td3_her", "dex")}
     for model in models.values():
         time_train(model, 20)  # warm the allocator and the kernels
-    rates: dict[str, list[float]] = {name: [] for name in models}
+    rates: dict[str, dict[str, list[float]]] = {name: {"wall": [], "cpu": []} for name in models}
     for _ in range(args.rounds):
         for name, model in models.items():
-            rates[name].append(time_train(model, args.steps))
-    medians = {name: statistics.median(values) for name, values in rates.items()}
+            wall, cpu = time_train(model, args.steps)
+            rates[name]["wall"].append(wall)
+            rates[name]["cpu"].append(cpu)
     print(f"env {args.env}, device {args.device}, torch threads {args.threads}, {args.rounds} rounds x {args.steps} steps")
-    for name, values in rates.items():
-        print(f"  {name:8s} median {medians[name]:7.1f} grad steps/s  (min {min(values):.1f}, max {max(values):.1f})")
-    ratios = [t / d for t, d in zip(rates["td3_her"], rates["dex"], strict=True)]
-    print(f"  DEX cost per gradient step = {medians['td3_her'] / medians['dex']:.3f} x TD3+HER "
-          f"(median of per-round ratios {statistics.median(ratios):.3f}; spread {np.min(ratios):.3f}-{np.max(ratios):.3f})")
+    for clock in ("wall", "cpu"):
+        for name in models:
+            values = rates[name][clock]
+            print(
+                f"  {clock:4s} {name:8s} median {statistics.median(values):7.1f} grad steps/s  "
+                f"(min {min(values):.1f}, max {max(values):.1f})"
+            )
+        ratios = [t / d for t, d in zip(rates["td3_her"][clock], rates["dex"][clock], strict=True)]
+        print(
+            f"  {clock:4s} DEX cost per gradient step = {statistics.median(ratios):.3f} x TD3+HER "
+            f"(median of per-round ratios; spread {np.min(ratios):.3f}-{np.max(ratios):.3f})"
+        )
 
 
 if __name__ == "__main__":
