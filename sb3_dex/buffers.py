@@ -268,17 +268,41 @@ class DemoHerReplayBuffer(_DemoStoreMixin, HerReplayBuffer):
         self.demo_in_replay = demo_in_replay
         self.demo_store = None
         self._demo_next_index = self._demo_candidates = np.zeros(0, dtype=np.int64)
+        self._valid_index: np.ndarray | None = None
 
     def set_env(self, env: VecEnv) -> None:
         super().set_env(env)
         if self.demo_store is not None:
             self.demo_store.set_env(env)
 
+    def add(self, *args: Any, **kwargs: Any) -> None:  # type: ignore[override]
+        super().add(*args, **kwargs)
+        self._valid_index = None
+
+    def truncate_last_trajectory(self) -> None:
+        super().truncate_last_trajectory()
+        self._valid_index = None
+
     def sample(self, batch_size: int, env: VecNormalize | None = None) -> DictReplayBufferSamples:  # type: ignore[override]
         return self._mixed_sample(batch_size, env)  # type: ignore[return-value]
 
     def sample_agent(self, batch_size: int, env: VecNormalize | None = None) -> DictReplayBufferSamples:
-        return HerReplayBuffer.sample(self, batch_size, env)
+        """SB3's HER sampling (same draws, same batch), but the indices of finished episodes are cached between
+        ``add`` calls: SB3 rescans the whole ``(buffer_size, n_envs)`` array for every batch, which costs more than
+        the rest of the sampling with a 1e6 buffer and 40 batches per episode."""
+        if getattr(self, "_valid_index", None) is None:
+            self._valid_index = np.flatnonzero(self.ep_length > 0)
+        if len(self._valid_index) == 0:  # type: ignore[arg-type]
+            raise RuntimeError(
+                "Unable to sample before the end of the first episode. We recommend choosing a value "
+                "for learning_starts that is greater than the maximum number of timesteps in the environment."
+            )
+        sampled = np.random.choice(self._valid_index, size=batch_size, replace=True)  # type: ignore[arg-type]
+        batch_index, env_index = np.unravel_index(sampled, self.ep_length.shape)
+        n_virtual = int(self.her_ratio * batch_size)
+        real = self._get_real_samples(batch_index[n_virtual:], env_index[n_virtual:], env)
+        virtual = self._get_virtual_samples(batch_index[:n_virtual], env_index[:n_virtual], env)
+        return concat_samples(real, virtual)  # type: ignore[return-value]
 
     def _make_store(self, size: int) -> HerReplayBuffer:
         return HerReplayBuffer(

@@ -135,7 +135,7 @@ class NormalizedOffPolicyMixin:
         progress_bar: bool = False,
     ) -> tuple[int, Any]:
         if self._vec_normalize_env is not None and bool(self.policy.normalizer.enabled):
-            self.policy.normalizer.enabled.fill_(False)
+            self.policy.normalizer.set_enabled(False)
             logger.info("%s: the env is wrapped in VecNormalize, so the policy's own normaliser is off.", type(self).__name__)
         return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)  # type: ignore[misc]
 

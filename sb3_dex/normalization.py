@@ -93,6 +93,11 @@ class ObservationNormalizer(nn.Module):
             key_dims = [(key, int(np.prod(observation_space.spaces[key].shape))) for key in input_keys]  # type: ignore[arg-type]
         self.state_dim = sum(dim for _, dim in key_dims)
         self.stats = nn.ModuleDict({self.group(key): RunningStat(dim, eps) for key, dim in key_dims})
+        # the statistics laid out like the network input, so that forward() is a handful of ops on one tensor
+        self.register_buffer("mean", th.zeros(self.state_dim))
+        self.register_buffer("std", th.ones(self.state_dim))
+        self._active = enabled
+        self.register_load_state_dict_post_hook(_sync_after_load)
 
     @staticmethod
     def group(key: str | None) -> str:
@@ -109,17 +114,31 @@ class ObservationNormalizer(nn.Module):
                     self.stats[group].update(np.clip(values, -self.raw_clip, self.raw_clip))  # type: ignore[operator]
         else:
             self.stats["obs"].update(np.clip(observations, -self.raw_clip, self.raw_clip))  # type: ignore[operator]
+        keys = [None] if self.input_keys is None else self.input_keys
+        self.mean.copy_(th.cat([self.stats[self.group(key)].mean for key in keys]))  # type: ignore[union-attr]
+        self.std.copy_(th.cat([self.stats[self.group(key)].std for key in keys]))  # type: ignore[union-attr]
+
+    def set_enabled(self, enabled: bool) -> None:
+        """Switch normalisation on or off (off: the module only flattens and concatenates)."""
+        self.enabled.fill_(enabled)
+        self._sync()
+
+    def _sync(self) -> None:
+        # a Python copy of the flag: reading the tensor in every forward would cost a device sync on CUDA
+        self._active = bool(self.enabled)
 
     def forward(self, observations: PyTorchObs) -> th.Tensor:
-        parts = [(None, observations)] if self.input_keys is None else [(k, observations[k]) for k in self.input_keys]  # type: ignore[index]
-        out = []
-        for key, values in parts:
-            x = values.flatten(1).float()  # type: ignore[union-attr]
-            if self.enabled:
-                stat = self.stats[self.group(key)]
-                x = ((x.clamp(-self.raw_clip, self.raw_clip) - stat.mean) / stat.std).clamp(-self.norm_clip, self.norm_clip)
-            out.append(x)
-        return th.cat(out, dim=1) if len(out) > 1 else out[0]
+        if self.input_keys is None:
+            x = observations.flatten(1).float()  # type: ignore[union-attr]
+        else:
+            x = th.cat([observations[key].flatten(1) for key in self.input_keys], dim=1).float()  # type: ignore[index]
+        if not self._active:
+            return x
+        return ((x.clamp(-self.raw_clip, self.raw_clip) - self.mean) / self.std).clamp(-self.norm_clip, self.norm_clip)
+
+
+def _sync_after_load(module: ObservationNormalizer, incompatible_keys: Any) -> None:
+    module._sync()
 
 
 class StateExtractor(BaseFeaturesExtractor):
