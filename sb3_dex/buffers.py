@@ -51,7 +51,7 @@ Samples = ReplayBufferSamples | DictReplayBufferSamples
 
 def concat_samples(first: Samples, second: Samples) -> Samples:
     """Concatenate two SB3 sample batches of the same type along the batch axis."""
-    fields = {}
+    fields: dict[str, Any] = {}
     for name, a in first._asdict().items():
         b = getattr(second, name)
         if a is None or b is None:
@@ -73,8 +73,6 @@ class _DemoStoreMixin:
     _demo_next_index: np.ndarray
     _demo_candidates: np.ndarray
     _device: th.device
-    observation_space: spaces.Space
-    action_space: spaces.Space
 
     @property
     def device(self) -> th.device:

@@ -76,8 +76,8 @@ class NormalizedOffPolicyMixin:
     optimize_memory_usage: bool
 
     def _init_normalized(self, target_clip: TargetClip, device: th.device | str) -> None:
-        if target_clip not in ("auto", None):
-            low, high = target_clip  # type: ignore[misc]
+        if isinstance(target_clip, tuple):
+            low, high = target_clip
             if not low < high:
                 raise ValueError(f"target_clip must be (low, high) with low < high, got {target_clip}")
         self.target_clip = target_clip
@@ -366,7 +366,7 @@ def _report_device(requested: th.device | str, name: str) -> None:
 def _update_vec_normalize(vec_normalize: VecNormalize, observations: np.ndarray | dict[str, np.ndarray]) -> None:
     """Let VecNormalize's statistics see the demo states too (the reference includes demos in its statistics)."""
     if isinstance(observations, dict):
-        for key in vec_normalize.norm_obs_keys:
+        for key in vec_normalize.norm_obs_keys or []:
             vec_normalize.obs_rms[key].update(observations[key])  # type: ignore[index]
     else:
         vec_normalize.obs_rms.update(observations)  # type: ignore[union-attr]

@@ -62,7 +62,7 @@ def atomic_write_json(path: str | os.PathLike[str], obj: Any) -> None:
         handle.write("\n")
 
 
-def atomic_save(path: str | os.PathLike[str], save: Callable[[IO[bytes]], None]) -> None:
+def atomic_save(path: str | os.PathLike[str], save: Callable[[Any], object]) -> None:
     """Call ``save(file_object)`` on a temporary file and move it to ``path`` atomically.
 
     Works with any writer that accepts a binary file object, e.g. ``model.save``, ``np.savez`` or ``torch.save``.

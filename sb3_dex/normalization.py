@@ -10,7 +10,7 @@ state space as the networks. With VecNormalize, DEX switches it off (and says so
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch as th
@@ -39,6 +39,12 @@ class RunningStat(nn.Module):
     :param eps: floor of the std (the reference uses 0.01)
     """
 
+    count: th.Tensor
+    total: th.Tensor
+    total_sq: th.Tensor
+    mean: th.Tensor
+    std: th.Tensor
+
     def __init__(self, dim: int, eps: float):
         super().__init__()
         self.eps = eps
@@ -49,10 +55,10 @@ class RunningStat(nn.Module):
         self.register_buffer("std", th.ones(dim))
 
     def update(self, values: np.ndarray) -> None:
-        values = th.as_tensor(values.reshape(len(values), -1), dtype=th.float64, device=self.total.device)
-        self.count += len(values)
-        self.total += values.sum(0)
-        self.total_sq += (values**2).sum(0)
+        batch = th.as_tensor(values.reshape(len(values), -1), dtype=th.float64, device=self.total.device)
+        self.count += len(batch)
+        self.total += batch.sum(0)
+        self.total_sq += (batch**2).sum(0)
         mean = self.total / self.count
         var = (self.total_sq / self.count - mean**2).clamp(min=self.eps**2)
         self.mean.copy_(mean)
@@ -72,6 +78,10 @@ class ObservationNormalizer(nn.Module):
     :param eps: std floor
     """
 
+    enabled: th.Tensor
+    mean: th.Tensor
+    std: th.Tensor
+
     def __init__(
         self,
         observation_space: spaces.Space,
@@ -86,6 +96,7 @@ class ObservationNormalizer(nn.Module):
         self.raw_clip = raw_clip
         self.norm_clip = norm_clip
         self.register_buffer("enabled", th.tensor(enabled))
+        key_dims: list[tuple[str | None, int]]
         if input_keys is None:
             key_dims = [(None, int(np.prod(observation_space.shape)))]  # type: ignore[arg-type]
         else:
@@ -105,18 +116,21 @@ class ObservationNormalizer(nn.Module):
             return "obs"
         return "goal" if key in GOAL_KEYS else key
 
+    def stat(self, key: str | None) -> RunningStat:
+        """The statistic that normalises ``key`` (None for Box observations)."""
+        return cast(RunningStat, self.stats[self.group(key)])
+
     def update(self, observations: np.ndarray | dict[str, np.ndarray]) -> None:
         """Add raw observations (a batch) to the running statistics."""
         if isinstance(observations, dict):
             for key, values in observations.items():
-                group = self.group(key)
-                if group in self.stats:
-                    self.stats[group].update(np.clip(values, -self.raw_clip, self.raw_clip))  # type: ignore[operator]
+                if self.group(key) in self.stats:
+                    self.stat(key).update(np.clip(values, -self.raw_clip, self.raw_clip))
         else:
-            self.stats["obs"].update(np.clip(observations, -self.raw_clip, self.raw_clip))  # type: ignore[operator]
-        keys = [None] if self.input_keys is None else self.input_keys
-        self.mean.copy_(th.cat([self.stats[self.group(key)].mean for key in keys]))  # type: ignore[union-attr]
-        self.std.copy_(th.cat([self.stats[self.group(key)].std for key in keys]))  # type: ignore[union-attr]
+            self.stat(None).update(np.clip(observations, -self.raw_clip, self.raw_clip))
+        keys: tuple[str | None, ...] = (None,) if self.input_keys is None else self.input_keys
+        self.mean.copy_(th.cat([self.stat(key).mean for key in keys]))
+        self.std.copy_(th.cat([self.stat(key).std for key in keys]))
 
     def set_enabled(self, enabled: bool) -> None:
         """Switch normalisation on or off (off: the module only flattens and concatenates)."""

@@ -137,7 +137,20 @@ def test_two_envs_and_vecnormalize(name):
 # ------------------------------------------------------------------------------------------- registry
 def test_registry_and_presets():
     assert set(PRESETS) == {
-        "dex", "dex_ac", "dex_ra", "dex_bc", "ddpg", "td3", "sac", "ddpgbc", "col", "bc", "vinn", "sqil", "awac", "amp"
+        "dex",
+        "dex_ac",
+        "dex_ra",
+        "dex_bc",
+        "ddpg",
+        "td3",
+        "sac",
+        "ddpgbc",
+        "col",
+        "bc",
+        "vinn",
+        "sqil",
+        "awac",
+        "amp",
     }
     assert ALGORITHMS["dex_ra"] is DEX and ALGORITHMS["ddpg"] is NormalizedDDPG
     assert PRESETS["dex_ac"][1] == {"guidance": "none"}
@@ -167,11 +180,23 @@ def test_registry_and_presets():
 def test_pure_rl_update_is_sb3s(ours, theirs, extra):
     """Without the reference's extras and without normalisation, the update is SB3's, bit for bit."""
     common = dict(learning_starts=100, seed=3, batch_size=64, train_freq=1, gradient_steps=1)
-    sb3 = theirs("MultiInputPolicy", BitFlippingEnv(n_bits=4, continuous=True), replay_buffer_class=HerReplayBuffer,
-                 policy_kwargs=dict(net_arch=[32, 32]), **common)
+    sb3 = theirs(
+        "MultiInputPolicy",
+        BitFlippingEnv(n_bits=4, continuous=True),
+        replay_buffer_class=HerReplayBuffer,
+        policy_kwargs=dict(net_arch=[32, 32]),
+        **common,
+    )
     sb3.learn(200)
-    model = ours("MultiInputPolicy", BitFlippingEnv(n_bits=4, continuous=True), action_noise=None, action_l2=0.0,
-                 policy_kwargs=dict(net_arch=[32, 32], input_keys="all", normalize_observations=False), **common, **extra)
+    model = ours(
+        "MultiInputPolicy",
+        BitFlippingEnv(n_bits=4, continuous=True),
+        action_noise=None,
+        action_l2=0.0,
+        policy_kwargs=dict(net_arch=[32, 32], input_keys="all", normalize_observations=False),
+        **common,
+        **extra,
+    )
     model.learn(200)
     sb3_params = sb3.policy.state_dict()
     params = {k: v for k, v in model.policy.state_dict().items() if "normalizer" not in k}
@@ -386,8 +411,11 @@ def test_vinn_without_support_or_with_too_few_demos_explains():
     with pytest.raises(RuntimeError, match="call learn"):
         model.predict(gym.make(GOAL).reset(seed=0)[0])
     demo = collect_demonstrations(GOAL, 1, progress_bar=False)[0]
-    short = {"observations": {k: v[:4] for k, v in demo.observations.items()}, "actions": demo.actions[:3],
-             "rewards": demo.rewards[:3]}
+    short = {
+        "observations": {k: v[:4] for k, v in demo.observations.items()},
+        "actions": demo.actions[:3],
+        "rewards": demo.rewards[:3],
+    }
     model = VINN("MultiInputPolicy", gym.make(GOAL), demonstrations=[short])
     with pytest.raises(ValueError, match="k = 5 is larger than the support set"):
         model.learn(1)

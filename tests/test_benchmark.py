@@ -21,9 +21,26 @@ from sb3_dex.benchmark.report import load_records, table_one, table_two, write_r
 from sb3_dex.benchmark.train import evaluate
 
 TESTS = Path(__file__).parent
-TINY = ["--tasks", "PointPickPlace-v0", "--steps", "1500", "--n-demos", "2", "--eval-every", "500", "--eval-episodes", "3",
-        "--set", "learning_starts=300", "--set", "gradient_steps=5", "--set", "batch_size=32",
-        "--gym-packages", "toy_envs"]
+TINY = [
+    "--tasks",
+    "PointPickPlace-v0",
+    "--steps",
+    "1500",
+    "--n-demos",
+    "2",
+    "--eval-every",
+    "500",
+    "--eval-episodes",
+    "3",
+    "--set",
+    "learning_starts=300",
+    "--set",
+    "gradient_steps=5",
+    "--set",
+    "batch_size=32",
+    "--gym-packages",
+    "toy_envs",
+]
 
 
 def _env() -> dict[str, str]:
@@ -31,10 +48,24 @@ def _env() -> dict[str, str]:
 
 
 def _runner(results: Path, algos: str, seeds: str, jobs: int) -> subprocess.Popen:
-    command = [sys.executable, "-m", "sb3_dex.benchmark", "run", "--algos", algos, "--seeds", seeds, "--jobs", str(jobs),
-               "--results", str(results), *TINY]
-    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=_env(),
-                            start_new_session=True)
+    command = [
+        sys.executable,
+        "-m",
+        "sb3_dex.benchmark",
+        "run",
+        "--algos",
+        algos,
+        "--seeds",
+        seeds,
+        "--jobs",
+        str(jobs),
+        "--results",
+        str(results),
+        *TINY,
+    ]
+    return subprocess.Popen(
+        command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=_env(), start_new_session=True
+    )
 
 
 def _results(folder: Path) -> dict[str, float]:
@@ -71,8 +102,12 @@ def test_tiny_sweep_is_killed_resumes_and_reports(tmp_path):
     assert not (results / "claims").exists() or not list((results / "claims").iterdir())
 
     out = tmp_path / "report" / "results"
-    report = subprocess.run([sys.executable, "-m", "sb3_dex.benchmark", "report", "--results", str(results),
-                             "--out", str(out), "--reps", "500"], capture_output=True, text=True, env=_env())
+    report = subprocess.run(
+        [sys.executable, "-m", "sb3_dex.benchmark", "report", "--results", str(results), "--out", str(out), "--reps", "500"],
+        capture_output=True,
+        text=True,
+        env=_env(),
+    )
     assert report.returncode == 0, report.stderr
     text = out.with_suffix(".md").read_text()
     assert "python -m sb3_dex.benchmark report" in text and "DEX" in text and "TD3+HER" in text
@@ -105,9 +140,25 @@ def test_claims_are_exclusive_and_dead_owners_are_taken_over(tmp_path):
 def test_failed_cell_is_recorded_and_does_not_stop_the_sweep(tmp_path):
     results = tmp_path / "results"
     runner = subprocess.run(
-        [sys.executable, "-m", "sb3_dex.benchmark", "run", "--algos", "dex,no_such_algo", "--seeds", "0", "--jobs", "1",
-         "--results", str(results), *TINY],
-        capture_output=True, text=True, env=_env(), timeout=600,
+        [
+            sys.executable,
+            "-m",
+            "sb3_dex.benchmark",
+            "run",
+            "--algos",
+            "dex,no_such_algo",
+            "--seeds",
+            "0",
+            "--jobs",
+            "1",
+            "--results",
+            str(results),
+            *TINY,
+        ],
+        capture_output=True,
+        text=True,
+        env=_env(),
+        timeout=600,
     )
     assert runner.returncode == 0, runner.stdout + runner.stderr
     assert "FAILED no_such_algo" in runner.stdout
@@ -121,8 +172,13 @@ def test_cells_and_presets():
     assert Cell.from_dict(cells[3].to_dict()) == cells[3]
     assert len(preset_cells("shard-a")) == 3 * 6 * 3
     assert {c.n_demos for c in preset_cells("table2")} == {10, 25, 50, 75, 100}
-    assert parse_tasks("psm,BiPegTransfer-v0") == ["NeedleReach-v0", "GauzeRetrieve-v0", "NeedlePick-v0",
-                                                   "PegTransfer-v0", "BiPegTransfer-v0"]
+    assert parse_tasks("psm,BiPegTransfer-v0") == [
+        "NeedleReach-v0",
+        "GauzeRetrieve-v0",
+        "NeedlePick-v0",
+        "PegTransfer-v0",
+        "BiPegTransfer-v0",
+    ]
     assert parse_seeds("0-2,5") == [0, 1, 2, 5]
 
 
@@ -147,9 +203,16 @@ def _fake_records(folder: Path, scores: dict[str, dict[str, list[float]]], n_dem
         for task, values in by_task.items():
             for seed, value in enumerate(values):
                 cell = Cell(algo, task, seed, n_demos=n_demos)
-                record = {"cell": cell.to_dict(), "score": value, "curve": [[50_000, value / 2], [100_000, value]],
-                          "wall_time_s": 60.0, "finished": "2026-12-13T10:00:00", "git_revision": "abc",
-                          "versions": {}, "host": {"name": "h", "platform": "Linux", "cpus": 2, "torch_threads": 1}}
+                record = {
+                    "cell": cell.to_dict(),
+                    "score": value,
+                    "curve": [[50_000, value / 2], [100_000, value]],
+                    "wall_time_s": 60.0,
+                    "finished": "2026-12-13T10:00:00",
+                    "git_revision": "abc",
+                    "versions": {},
+                    "host": {"name": "h", "platform": "Linux", "cpus": 2, "torch_threads": 1},
+                }
                 result_path(folder, cell).parent.mkdir(parents=True, exist_ok=True)
                 result_path(folder, cell).write_text(json.dumps(record))
 

@@ -139,8 +139,9 @@ def test_crafted_pickle_payload_is_not_executed_without_opt_in(tmp_path):
     with pytest.raises(DemoError, match="pickled objects"):
         Demonstrations.load(tmp_path / "evil.npz")
     assert not marker.exists()
-    result = subprocess.run([sys.executable, "-m", "sb3_dex.demos", "info", str(tmp_path / "evil.npz")],
-                            capture_output=True, text=True)
+    result = subprocess.run(
+        [sys.executable, "-m", "sb3_dex.demos", "info", str(tmp_path / "evil.npz")], capture_output=True, text=True
+    )
     assert result.returncode == 2 and "--trusted" in result.stderr
     assert not marker.exists()
 
@@ -174,8 +175,12 @@ def test_episode_validation():
     with pytest.raises(DemoError, match="no demonstration episodes"):
         Demonstrations([])
     with pytest.raises(DemoError, match="episode 1 does not match episode 0"):
-        Demonstrations([Episode(np.zeros((2, 4)), np.zeros((1, 1)), np.zeros(1)),
-                        Episode(np.zeros((2, 5)), np.zeros((1, 1)), np.zeros(1))])
+        Demonstrations(
+            [
+                Episode(np.zeros((2, 4)), np.zeros((1, 1)), np.zeros(1)),
+                Episode(np.zeros((2, 5)), np.zeros((1, 1)), np.zeros(1)),
+            ]
+        )
 
 
 def test_actions_outside_bounds_are_refused():
@@ -212,6 +217,7 @@ def test_cli_collect_and_info(tmp_path):
     assert "saved 2 episodes" in result.stdout
     info = subprocess.run([sys.executable, "-m", "sb3_dex.demos", "info", str(out)], capture_output=True, text=True)
     assert info.returncode == 0 and "PointPickPlace-v0" in info.stdout
-    missing = subprocess.run([sys.executable, "-m", "sb3_dex.demos", "info", str(tmp_path / "nope.npz")],
-                             capture_output=True, text=True)
+    missing = subprocess.run(
+        [sys.executable, "-m", "sb3_dex.demos", "info", str(tmp_path / "nope.npz")], capture_output=True, text=True
+    )
     assert missing.returncode == 2 and "not found" in missing.stderr

@@ -105,13 +105,13 @@ def test_the_check_fails_when_the_export_is_stale(trained, tmp_path):
     """The exported file carries the normaliser's statistics of export time: changing the model afterwards shows."""
     env_id, model = trained
     path = export_policy(model, tmp_path / "policy.onnx", "onnx")
-    stat = model.policy.normalizer.stats["observation" if "observation" in model.policy.normalizer.stats else "obs"]
-    saved = stat.mean.clone()
+    mean = model.policy.normalizer.mean
+    saved = mean.clone()
     try:
-        stat.mean += 0.5
+        mean += 0.5
         result = check_export(path, model, env=env_id, n_observations=200)
     finally:
-        stat.mean.copy_(saved)
+        mean.copy_(saved)
     assert not result.passed and result.max_abs_error > 1e-3
 
 

@@ -72,8 +72,14 @@ class FixedExpert:
 def _one_update(guidance: str, alpha: float):
     """A model warmed up without guidance (identical in every call), then switched to ``guidance`` and ``alpha``."""
     env = gym.make("PointPickPlace-v0")
-    model = small_dex(env, guidance="none", expert_estimator=FixedExpert(np.array([1.0, -1.0, 1.0])),
-                      n_demos=3, target_clip=None, action_l2=0.0)
+    model = small_dex(
+        env,
+        guidance="none",
+        expert_estimator=FixedExpert(np.array([1.0, -1.0, 1.0])),
+        n_demos=3,
+        target_clip=None,
+        action_l2=0.0,
+    )
     model.learn(100)
     model.guidance, model.alpha = guidance, alpha
     model.set_logger(configure(None, []))
@@ -120,8 +126,9 @@ def test_guidance_enters_critic_target_and_actor_loss():
 @pytest.mark.parametrize("guidance", ["both", "actor", "none"])
 def test_variants_learn_on_goal_task(estimator, guidance):
     env = gym.make("PointPickPlace-v0")
-    model = small_dex(env, guidance=guidance, expert_estimator=estimator, n_demos=3,
-                      bc_kwargs=dict(net_arch=[32], pretrain_steps=20))
+    model = small_dex(
+        env, guidance=guidance, expert_estimator=estimator, n_demos=3, bc_kwargs=dict(net_arch=[32], pretrain_steps=20)
+    )
     model.learn(150)
     values = model.logger.name_to_value
     assert "train/critic_loss" in values and "train/target_q_mean" in values
@@ -189,16 +196,20 @@ def test_demos_for_another_env_are_refused():
 
 def test_demos_with_wrong_key_shape_or_action_dim_are_refused():
     demos = _demos_for("PointPickPlace-v0")
-    wrong_key = Demonstrations([
-        {**ep.__dict__, "observations": {("goal" if k == "desired_goal" else k): v for k, v in ep.observations.items()}}
-        for ep in demos
-    ])
+    wrong_key = Demonstrations(
+        [
+            {**ep.__dict__, "observations": {("goal" if k == "desired_goal" else k): v for k, v in ep.observations.items()}}
+            for ep in demos
+        ]
+    )
     with pytest.raises(DemoError, match="observation keys differ"):
         small_dex(gym.make("PointPickPlace-v0"), demonstrations=wrong_key).learn(60)
-    wrong_shape = Demonstrations([
-        {**ep.__dict__, "observations": {**ep.observations, "observation": ep.observations["observation"][:, :4]}}
-        for ep in demos
-    ])
+    wrong_shape = Demonstrations(
+        [
+            {**ep.__dict__, "observations": {**ep.observations, "observation": ep.observations["observation"][:, :4]}}
+            for ep in demos
+        ]
+    )
     with pytest.raises(DemoError, match="observation 'observation' shape differs"):
         small_dex(gym.make("PointPickPlace-v0"), demonstrations=wrong_shape).learn(60)
     wrong_action = Demonstrations([{**ep.__dict__, "actions": ep.actions[:, :2]} for ep in demos])
@@ -256,8 +267,11 @@ def test_env_without_expert_or_demos_explains_what_to_pass():
 
 def test_k_larger_than_full_support_is_refused():
     demo = collect_demonstrations("PointPickPlace-v0", 1, progress_bar=False)[0]
-    short = {"observations": {k: v[:4] for k, v in demo.observations.items()}, "actions": demo.actions[:3],
-             "rewards": demo.rewards[:3]}
+    short = {
+        "observations": {k: v[:4] for k, v in demo.observations.items()},
+        "actions": demo.actions[:3],
+        "rewards": demo.rewards[:3],
+    }
     model = small_dex(gym.make("PointPickPlace-v0"), demonstrations=[short], k=5, knn_support="all")
     with pytest.raises(ValueError, match="k = 5 is larger than the support set"):
         model.learn(100)

@@ -28,8 +28,9 @@ def _predictions(model: DEX, observations: list) -> np.ndarray:
 
 @pytest.mark.parametrize("estimator", ["knn", "bc"])
 def test_save_load_round_trip(tmp_path, estimator):
-    model = small_dex(gym.make("PointPickPlace-v0"), n_demos=2, expert_estimator=estimator,
-                      bc_kwargs=dict(net_arch=[16], pretrain_steps=10))
+    model = small_dex(
+        gym.make("PointPickPlace-v0"), n_demos=2, expert_estimator=estimator, bc_kwargs=dict(net_arch=[16], pretrain_steps=10)
+    )
     model.learn(150)
     observations = _observations("PointPickPlace-v0")
     expected = _predictions(model, observations)

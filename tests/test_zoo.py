@@ -129,8 +129,14 @@ def demo_report(stderr: str) -> tuple[str, str]:
 def tune_in_parallel(python: Path, env: dict[str, str], cwd: Path, args: list[str], workers: int = 2) -> None:
     """Run ``workers`` tuning processes at once and wait for them (each must succeed)."""
     processes = [
-        subprocess.Popen([str(python), *args, "--verbose", "0"], cwd=cwd, env=env, stdout=subprocess.PIPE,
-                         stderr=subprocess.STDOUT, text=True)
+        subprocess.Popen(
+            [str(python), *args, "--verbose", "0"],
+            cwd=cwd,
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
         for _ in range(workers)
     ]
     outputs = [process.communicate(timeout=300)[0] for process in processes]
@@ -193,9 +199,11 @@ def zoo_python(workdir: Path, wheel: Path) -> Path:
     python = venv / "bin" / "python"
     where = "import sysconfig; print(sysconfig.get_paths()['purelib'])"
     purelib = Path(run(python, "-c", where, cwd=workdir, env=env).stdout.strip())
+    # installed before the parent environment becomes visible: pip would otherwise find an sb3-dex installed there
+    # (as on CI) and skip the wheel
+    run(sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps", "-q", str(wheel), cwd=workdir, env=env)
     # the venv sees this environment's packages (rl-zoo3, torch, ...) after its own site-packages
     (purelib / "_test_parent_env.pth").write_text(f"import site; site.addsitedir({sysconfig.get_paths()['purelib']!r})\n")
-    run(sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps", "-q", str(wheel), cwd=workdir, env=env)
     return python
 
 

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from sb3_dex.benchmark.cells import BIPSM, DOMAIN_OF, ECM, PSM, load_result
-from sb3_dex.fileio import atomic_save, atomic_write
+from sb3_dex.fileio import atomic_save, atomic_write, atomic_write_json
 
 TABLE_TASKS = ECM + PSM + BIPSM
 DOMAINS = {"ECM": ECM, "PSM": PSM, "Bi-PSM": BIPSM}
@@ -324,10 +324,7 @@ def write_report(folders: Sequence[Path], out: Path, command: str, reps: int = 2
         lines += ["", "## Notes", "", notes.strip()]
     with atomic_write(out.with_suffix(".md"), "w") as handle:
         handle.write("\n".join(lines) + "\n")
-    atomic_save(
-        out.parent / f"{out.name}_aggregates.json",
-        lambda handle: handle.write(json.dumps(aggregates, indent=2, sort_keys=True).encode()),
-    )
+    atomic_write_json(out.parent / f"{out.name}_aggregates.json", aggregates)
     return out.with_suffix(".md")
 
 

@@ -93,9 +93,10 @@ def run_sweep(
     stop = threading.Event()
     heart = threading.Thread(target=_heartbeats, args=(running, stop), daemon=True)
     heart.start()
-    context = get_context("spawn")
+    # a fresh process per cell (Python >= 3.11): no memory or PyBullet state carries over between cells
+    fresh = {"max_tasks_per_child": 1} if sys.version_info >= (3, 11) else {}
     try:
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=context, max_tasks_per_child=1) as pool:
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), **fresh) as pool:  # type: ignore[call-overload]
             while pending or running:
                 while pending and len(running) < jobs:
                     cell = pending.pop(0)

@@ -349,7 +349,7 @@ def as_demonstrations(demos: Demonstrations | str | os.PathLike[str] | Iterable[
         return demos
     if isinstance(demos, (str, os.PathLike)):
         return Demonstrations.load(demos, trusted=trusted)
-    return Demonstrations(list(demos))
+    return Demonstrations(list(demos))  # type: ignore[arg-type]
 
 
 def space_description(space: spaces.Space) -> dict[str, Any]:

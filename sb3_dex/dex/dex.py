@@ -264,7 +264,7 @@ class DEX(DemoLearningMixin, TD3):
         # with α = 0 no demo batch is drawn at all, so DEX reduces to TD3 + HER exactly (same random stream)
         guided = alpha > 0 and self.guidance != "none"
         draw_demos = guided and (self.expert.uses_support or (is_bc and self.expert.online))
-        no_support = (None, None)
+        no_support: Support = (None, None)
 
         actor_losses, critic_losses, distances, bc_losses, targets = [], [], [], [], []
         for _ in range(gradient_steps):
@@ -303,7 +303,7 @@ class DEX(DemoLearningMixin, TD3):
 
             if self._n_updates % self.policy_delay == 0:
                 actions_pi = self.actor(replay_data.observations)
-                actor_loss = -self.critic.q1_forward(replay_data.observations, actions_pi).mean()
+                actor_loss = -self.critic.q1_forward(replay_data.observations, actions_pi).mean()  # type: ignore[arg-type]
                 # ---- DEX guidance 2/2, actor loss: L_π += α·d(π(s), π̂ᵉ(s)), π̂ᵉ regressed on the demos' (s_d, a_d)
                 if guided:
                     with th.no_grad():
