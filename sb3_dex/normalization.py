@@ -104,9 +104,10 @@ class ObservationNormalizer(nn.Module):
             key_dims = [(key, int(np.prod(observation_space.spaces[key].shape))) for key in input_keys]  # type: ignore[arg-type]
         self.state_dim = sum(dim for _, dim in key_dims)
         self.stats = nn.ModuleDict({self.group(key): RunningStat(dim, eps) for key, dim in key_dims})
-        # the statistics laid out like the network input, so that forward() is a handful of ops on one tensor
-        self.register_buffer("mean", th.zeros(self.state_dim))
-        self.register_buffer("std", th.ones(self.state_dim))
+        # the statistics laid out like the network input, so that forward() is a handful of ops on one tensor;
+        # derived from `stats`, hence not saved but laid out again after loading
+        self.register_buffer("mean", th.zeros(self.state_dim), persistent=False)
+        self.register_buffer("std", th.ones(self.state_dim), persistent=False)
         self._active = enabled
         self.register_load_state_dict_post_hook(_sync_after_load)
 
@@ -128,6 +129,9 @@ class ObservationNormalizer(nn.Module):
                     self.stat(key).update(np.clip(values, -self.raw_clip, self.raw_clip))
         else:
             self.stat(None).update(np.clip(observations, -self.raw_clip, self.raw_clip))
+        self._lay_out()
+
+    def _lay_out(self) -> None:
         keys: tuple[str | None, ...] = (None,) if self.input_keys is None else self.input_keys
         self.mean.copy_(th.cat([self.stat(key).mean for key in keys]))
         self.std.copy_(th.cat([self.stat(key).std for key in keys]))
@@ -152,6 +156,7 @@ class ObservationNormalizer(nn.Module):
 
 
 def _sync_after_load(module: ObservationNormalizer, incompatible_keys: Any) -> None:
+    module._lay_out()
     module._sync()
 
 
