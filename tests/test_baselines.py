@@ -15,6 +15,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecNormalize
 
+import surgical_envs  # noqa: F401  (registers the surgical tasks)
 from sb3_dex import DEX, DemoHerReplayBuffer, DemoReplayBuffer
 from sb3_dex.baselines import (
     ALGORITHMS,
@@ -99,6 +100,24 @@ def test_every_method_learns_and_predicts(name, env_id):
     else:
         assert isinstance(model.replay_buffer, demo_buffer)
         assert model.replay_buffer.n_demo_transitions > 0
+
+
+@pytest.fixture(scope="module")
+def active_track_demos():
+    """One fixed-length (500-step) expert episode of the real ActiveTrack task, shared by every method."""
+    return collect_demonstrations("ActiveTrack-v0", 1, seed=0, progress_bar=False)
+
+
+@pytest.mark.parametrize("name", list(PRESETS))
+def test_every_method_trains_on_active_track(name, active_track_demos):
+    """The one Box task of the suite (dense reward, 500 steps, no success flag), with its own expert's demos."""
+    env = gym.make("ActiveTrack-v0")
+    takes_demos = "demonstrations" in inspect.signature(PRESETS[name][0].__init__).parameters
+    model = small(name, env, **(dict(demonstrations=active_track_demos) if takes_demos else {}))
+    model.learn(120)
+    assert TRAIN_KEY.get(name, "train/critic_loss") in model.logger.name_to_value
+    actions = _predictions(model, _observations("ActiveTrack-v0", 2))
+    assert actions.shape == (2, 3) and np.all(np.isfinite(actions))
 
 
 @pytest.mark.parametrize(
