@@ -232,7 +232,19 @@ def test_report_matches_the_result_files(tmp_path):
     assert point == pytest.approx(expected_iqm) and low <= point <= high
     assert "| DEX |" in table and "**PSM IQM**" in table and "**Bi-PSM IQM**" in table
     assert f"{np.mean(scores['td3']['NeedlePick-v0']):.2f} ± {np.std(scores['td3']['NeedlePick-v0']):.2f} (4)" in table
+    # the paper's DEX figures beside ours, per task only
+    assert "| *DEX in the paper* | 1.00 | 0.73 | 0.94 | 0.73 | – | 0.63 | 0.18 | – | – |" in table
     demos_table = table_two(records)
     assert "| 10 | 0.25 ± 0.11 (4)" in demos_table
     path = write_report([tmp_path], tmp_path / "out" / "results", "python -m sb3_dex.benchmark report", reps=500)
     assert "Table II" in path.read_text()
+
+
+def test_published_results_are_the_report_of_the_committed_result_files():
+    """docs/results.md holds exactly the tables the report makes from results/: a number edited by hand, or a result
+    file committed without regenerating the report, fails here."""
+    published = (TESTS.parent / "docs" / "results.md").read_text()
+    records = load_records([TESTS.parent / "results"])
+    assert f"# Benchmark results ({len(records)} runs)" in published
+    table, _ = table_one(records)
+    assert table in published

@@ -49,6 +49,20 @@ SHORT = {
     "BiPegTransfer-v0": "BiPegTransfer",
 }
 
+#: DEX's success after 100k env steps with 100 demonstrations in the paper's Table I, shown beside ours
+PAPER_DEX = {
+    "ECMReach-v0": 1.00,
+    "MisOrient-v0": 0.99,
+    "StaticTrack-v0": 1.00,
+    "ActiveTrack-v0": 0.94,
+    "NeedleReach-v0": 1.00,
+    "GauzeRetrieve-v0": 0.73,
+    "NeedlePick-v0": 0.94,
+    "PegTransfer-v0": 0.73,
+    "NeedleRegrasp-v0": 0.63,
+    "BiPegTransfer-v0": 0.18,
+}
+
 
 def load_records(folders: Iterable[Path]) -> list[dict[str, Any]]:
     """Every complete result record under ``folders`` (recursively; claims, failures and checkpoints are skipped)."""
@@ -185,6 +199,9 @@ def table_one(records: Sequence[dict[str, Any]], reps: int = 20_000) -> tuple[st
                 scores = [r["score"] for r in runs.values()]
                 cells.append(f"{np.mean(scores):.2f} ± {np.std(scores):.2f} ({len(scores)})" if scores else "–")
         lines.append(f"| {NAMES.get(algo, algo)} | " + " | ".join(cells) + " |")
+    if main_setting(records) == (100_000, 100, {}) and "dex" in algos:
+        paper = [f"{PAPER_DEX[what]:.2f}" if what in PAPER_DEX else "–" for _, what in columns]
+        lines.append("| *DEX in the paper* | " + " | ".join(paper) + " |")
     return "\n".join(lines), aggregates
 
 
@@ -278,6 +295,17 @@ def plot_intervals(aggregates: dict[str, Any], path: Path) -> None:
     plt.close(fig)
 
 
+def _partial_domains(aggregates: dict[str, Any]) -> list[str]:
+    """A line for each domain IQM that covers only some of the domain's tasks (a sweep still in progress)."""
+    lines = []
+    for domain, aggregate in aggregates.items():
+        expected = DOMAINS.get(domain, TABLE_TASKS if domain == "Overall" else aggregate["tasks"])
+        if len(aggregate["tasks"]) < len(expected):
+            covered = ", ".join(SHORT.get(t, t) for t in aggregate["tasks"])
+            lines.append(f"\n{domain} IQM over {len(aggregate['tasks'])} of its {len(expected)} tasks so far: {covered}.")
+    return lines
+
+
 def write_report(folders: Sequence[Path], out: Path, command: str, reps: int = 20_000, notes: str | None = None) -> Path:
     """Write ``<out>.md`` with the tables and ``<out>_*.png`` plots; return the markdown path."""
     records = load_records(folders)
@@ -313,6 +341,7 @@ def write_report(folders: Sequence[Path], out: Path, command: str, reps: int = 2
         + (f", settings {setting[2]}" if setting[2] else ""),
         "",
         table,
+        *_partial_domains(aggregates),
         "",
         f"![learning curves]({curves.name})",
         "",
@@ -328,4 +357,4 @@ def write_report(folders: Sequence[Path], out: Path, command: str, reps: int = 2
     return out.with_suffix(".md")
 
 
-__all__ = ["DOMAIN_OF", "load_records", "plot_curves", "plot_intervals", "table_one", "table_two", "write_report"]
+__all__ = ["DOMAIN_OF", "PAPER_DEX", "load_records", "plot_curves", "plot_intervals", "table_one", "table_two", "write_report"]
