@@ -47,7 +47,7 @@ def _env() -> dict[str, str]:
     return {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")])}
 
 
-def _runner(results: Path, algos: str, seeds: str, jobs: int) -> subprocess.Popen:
+def _runner(results: Path, algos: str, seeds: str, jobs: int, *extra: str) -> subprocess.Popen:
     command = [
         sys.executable,
         "-m",
@@ -62,10 +62,42 @@ def _runner(results: Path, algos: str, seeds: str, jobs: int) -> subprocess.Pope
         "--results",
         str(results),
         *TINY,
+        *extra,
     ]
     return subprocess.Popen(
         command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=_env(), start_new_session=True
     )
+
+
+def _children(pid: int) -> set[int]:
+    children = set()
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        children |= {int(child) for child in (task / "children").read_text().split()}
+    return children
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="needs Linux /proc to find the worker processes")
+def test_workers_leave_when_the_runner_is_terminated(tmp_path):
+    """SIGTERM to the runner alone (a scheduler stopping a job): its workers must not train on as orphans."""
+    runner = _runner(tmp_path / "results", "dex", "0", 1, "--steps", "1000000")  # a cell of hours
+    deadline = time.time() + 120
+    while not (workers := _children(runner.pid)) and time.time() < deadline:
+        time.sleep(0.2)
+    assert workers, "the runner started no worker"
+    time.sleep(5)  # the worker is running its cell
+    runner.terminate()
+    runner.wait()
+    deadline = time.time() + 30
+    while any(_alive(pid) for pid in workers) and time.time() < deadline:
+        time.sleep(0.2)
+    assert not any(_alive(pid) for pid in workers)
 
 
 def _results(folder: Path) -> dict[str, float]:

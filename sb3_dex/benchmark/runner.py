@@ -25,6 +25,20 @@ from sb3_dex.benchmark.cells import Cell, Claim, is_done, load_result, result_pa
 from sb3_dex.fileio import atomic_write_json
 
 HEARTBEAT_S = 300.0
+#: how often a local worker checks that its runner is still alive
+ORPHAN_CHECK_S = 2.0
+
+
+def _exit_with_runner(runner_pid: int) -> None:
+    """Worker initializer: leave when the runner is gone (killed, or stopped with SIGTERM), instead of training on
+    as an orphan that nobody waits for; the cell resumes from its last checkpoint on the next run."""
+
+    def watch() -> None:
+        while os.getppid() == runner_pid:
+            time.sleep(ORPHAN_CHECK_S)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True).start()
 
 
 def _work(cell_data: dict[str, Any], results: str, demo_cache: str, gym_packages: Sequence[str]) -> dict[str, Any]:
@@ -96,7 +110,13 @@ def run_sweep(
     # a fresh process per cell (Python >= 3.11): no memory or PyBullet state carries over between cells
     fresh = {"max_tasks_per_child": 1} if sys.version_info >= (3, 11) else {}
     try:
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), **fresh) as pool:  # type: ignore[call-overload]
+        with ProcessPoolExecutor(  # type: ignore[call-overload]
+            max_workers=jobs,
+            mp_context=get_context("spawn"),
+            initializer=_exit_with_runner,
+            initargs=(os.getpid(),),
+            **fresh,
+        ) as pool:
             while pending or running:
                 while pending and len(running) < jobs:
                     cell = pending.pop(0)
