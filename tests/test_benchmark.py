@@ -111,7 +111,7 @@ def test_tiny_sweep_is_killed_resumes_and_reports(tmp_path):
     while not _results(results) and time.time() < deadline:
         time.sleep(0.5)
     assert _results(results), "no cell finished in time"
-    os.killpg(first.pid, signal.SIGKILL)  # the runner and its workers, as when a session ends
+    os.killpg(first.pid, signal.SIGKILL)  # the runner and its workers, as when a login session or batch job ends
     first.wait()
     done_before = _results(results)
     assert 1 <= len(done_before) < 4
