@@ -281,6 +281,12 @@ class DemoHerReplayBuffer(_DemoStoreMixin, HerReplayBuffer):
         super().truncate_last_trajectory()
         self._valid_index = None
 
+    def __getstate__(self) -> dict[str, Any]:
+        # the cached indices are derived from ep_length: rebuilt on the first sample, not saved with the buffer
+        state = super().__getstate__()
+        state["_valid_index"] = None
+        return state
+
     def sample(self, batch_size: int, env: VecNormalize | None = None) -> DictReplayBufferSamples:  # type: ignore[override]
         return self._mixed_sample(batch_size, env)  # type: ignore[return-value]
 
@@ -288,14 +294,14 @@ class DemoHerReplayBuffer(_DemoStoreMixin, HerReplayBuffer):
         """SB3's HER sampling (same draws, same batch), but the indices of finished episodes are cached between
         ``add`` calls: SB3 rescans the whole ``(buffer_size, n_envs)`` array for every batch, which costs more than
         the rest of the sampling with a 1e6 buffer and 40 batches per episode."""
-        if getattr(self, "_valid_index", None) is None:
+        if self._valid_index is None:
             self._valid_index = np.flatnonzero(self.ep_length > 0)
-        if len(self._valid_index) == 0:  # type: ignore[arg-type]
+        if len(self._valid_index) == 0:
             raise RuntimeError(
                 "Unable to sample before the end of the first episode. We recommend choosing a value "
                 "for learning_starts that is greater than the maximum number of timesteps in the environment."
             )
-        sampled = np.random.choice(self._valid_index, size=batch_size, replace=True)  # type: ignore[arg-type]
+        sampled = np.random.choice(self._valid_index, size=batch_size, replace=True)
         batch_index, env_index = np.unravel_index(sampled, self.ep_length.shape)
         n_virtual = int(self.her_ratio * batch_size)
         real = self._get_real_samples(batch_index[n_virtual:], env_index[n_virtual:], env)

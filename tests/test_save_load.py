@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch as th
 from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.save_util import load_from_pkl
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 from test_run import small_dex
 
@@ -82,6 +83,8 @@ def test_replay_buffer_save_load_keeps_demos(tmp_path):
     agent_pos = model.replay_buffer.pos
     model.save(tmp_path / "model.zip")
     model.save_replay_buffer(tmp_path / "buffer.pkl")
+    assert model.replay_buffer._valid_index is not None
+    assert load_from_pkl(tmp_path / "buffer.pkl")._valid_index is None  # derived, so not saved
 
     resumed = DEX.load(tmp_path / "model.zip", env=gym.make("PointPickPlace-v0"))
     resumed.load_replay_buffer(tmp_path / "buffer.pkl")
