@@ -199,7 +199,7 @@ def table_one(records: Sequence[dict[str, Any]], reps: int = 20_000) -> tuple[st
                 scores = [r["score"] for r in runs.values()]
                 cells.append(f"{np.mean(scores):.2f} ± {np.std(scores):.2f} ({len(scores)})" if scores else "–")
         lines.append(f"| {NAMES.get(algo, algo)} | " + " | ".join(cells) + " |")
-    if main_setting(records) == (100_000, 100, {}) and "dex" in algos:
+    if "dex" in algos and main_setting(records) == (100_000, 100, {}):
         paper = [f"{PAPER_DEX[what]:.2f}" if what in PAPER_DEX else "–" for _, what in columns]
         lines.append("| *DEX in the paper* | " + " | ".join(paper) + " |")
     return "\n".join(lines), aggregates
