@@ -171,29 +171,10 @@ def test_claims_are_exclusive_and_dead_owners_are_taken_over(tmp_path):
 
 def test_failed_cell_is_recorded_and_does_not_stop_the_sweep(tmp_path):
     results = tmp_path / "results"
-    runner = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "sb3_dex.benchmark",
-            "run",
-            "--algos",
-            "dex,no_such_algo",
-            "--seeds",
-            "0",
-            "--jobs",
-            "1",
-            "--results",
-            str(results),
-            *TINY,
-        ],
-        capture_output=True,
-        text=True,
-        env=_env(),
-        timeout=600,
-    )
-    assert runner.returncode == 0, runner.stdout + runner.stderr
-    assert "FAILED no_such_algo" in runner.stdout
+    runner = _runner(results, "dex,no_such_algo", "0", 1)
+    output, _ = runner.communicate(timeout=600)
+    assert runner.returncode == 0, output
+    assert "FAILED no_such_algo" in output
     assert len(list((results / "failures").glob("*.json"))) == 1
     assert len(_results(results)) == 1
 
