@@ -84,16 +84,30 @@ def _alive(pid: int) -> bool:
 
 
 @pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="needs Linux /proc to find the worker processes")
-def test_workers_leave_when_the_runner_is_terminated(tmp_path):
-    """SIGTERM to the runner alone (a scheduler stopping a job): its workers must not train on as orphans."""
-    runner = _runner(tmp_path / "results", "dex", "0", 1, "--steps", "1000000")  # a cell of hours
+@pytest.mark.parametrize(
+    "stop, returncode",
+    [
+        (lambda runner: runner.terminate(), -signal.SIGTERM),  # a scheduler stopping the job: the runner alone
+        (lambda runner: os.killpg(runner.pid, signal.SIGINT), 130),  # Ctrl-C: the terminal's whole process group
+    ],
+    ids=["sigterm", "ctrl-c"],
+)
+def test_a_stopped_runner_takes_its_workers_and_gives_back_its_claims(tmp_path, stop, returncode):
+    """Workers must not train on as orphans, and the claim is given back at once (runners on other hosts would
+    otherwise wait an hour for it to go stale)."""
+    results = tmp_path / "results"
+    runner = _runner(results, "dex", "0", 1, "--steps", "1000000")  # a cell of hours
     deadline = time.time() + 120
     while not (workers := _children(runner.pid)) and time.time() < deadline:
         time.sleep(0.2)
     assert workers, "the runner started no worker"
     time.sleep(5)  # the worker is running its cell
-    runner.terminate()
-    runner.wait()
+    assert list((results / "claims").glob("*.claim"))
+    stop(runner)
+    output, _ = runner.communicate(timeout=60)
+    assert runner.returncode == returncode, output
+    assert not list((results / "claims").glob("*.claim"))
+    assert "Traceback" not in output
     deadline = time.time() + 30
     while any(_alive(pid) for pid in workers) and time.time() < deadline:
         time.sleep(0.2)

@@ -108,9 +108,18 @@ def main(argv: list[str] | None = None) -> int:
         for key, names in state.items():
             print(f"{key:8s} {len(names)}")
         return 0
-    run_sweep(
-        cells, args.results, jobs=args.jobs, backend=args.backend, demo_cache=args.demo_cache, gym_packages=args.gym_packages
-    )
+    try:
+        run_sweep(
+            cells,
+            args.results,
+            jobs=args.jobs,
+            backend=args.backend,
+            demo_cache=args.demo_cache,
+            gym_packages=args.gym_packages,
+        )
+    except KeyboardInterrupt:
+        print("interrupted: finished cells are kept, running ones resume from their last checkpoint on the next run")
+        return 130
     return 0
 
 

@@ -11,12 +11,14 @@ from __future__ import annotations
 
 import importlib
 import os
+import signal
 import statistics
 import sys
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from contextlib import contextmanager
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any, TextIO
@@ -39,6 +41,28 @@ def _exit_with_runner(runner_pid: int) -> None:
         os._exit(1)
 
     threading.Thread(target=watch, daemon=True).start()
+
+
+@contextmanager
+def _claims_released_on_sigterm(running: dict[Future, tuple[Cell, Claim, float]]) -> Iterator[None]:
+    """A runner stopped with SIGTERM (a scheduler ending the job) gives its cells back at once, so that runners on
+    other machines take them over now rather than after an hour without heartbeat; then it dies as SIGTERM would.
+    Only the main thread can install signal handlers: a sweep started from another thread keeps the default."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def release_and_die(signum: int, frame: Any) -> None:
+        for _, claim, _ in list(running.values()):
+            claim.release()
+        signal.signal(signum, signal.SIG_DFL)
+        os.kill(os.getpid(), signum)
+
+    previous = signal.signal(signal.SIGTERM, release_and_die)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _work(cell_data: dict[str, Any], results: str, demo_cache: str, gym_packages: Sequence[str]) -> dict[str, Any]:
@@ -110,13 +134,16 @@ def run_sweep(
     # a fresh process per cell (Python >= 3.11): no memory or PyBullet state carries over between cells
     fresh = {"max_tasks_per_child": 1} if sys.version_info >= (3, 11) else {}
     try:
-        with ProcessPoolExecutor(  # type: ignore[call-overload]
-            max_workers=jobs,
-            mp_context=get_context("spawn"),
-            initializer=_exit_with_runner,
-            initargs=(os.getpid(),),
-            **fresh,
-        ) as pool:
+        with (
+            _claims_released_on_sigterm(running),
+            ProcessPoolExecutor(  # type: ignore[call-overload]
+                max_workers=jobs,
+                mp_context=get_context("spawn"),
+                initializer=_exit_with_runner,
+                initargs=(os.getpid(),),
+                **fresh,
+            ) as pool,
+        ):
             while pending or running:
                 while pending and len(running) < jobs:
                     cell = pending.pop(0)
