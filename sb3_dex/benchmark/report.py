@@ -340,8 +340,7 @@ def write_report(folders: Sequence[Path], out: Path, command: str, reps: int = 2
         "- Protocol: success rate at the last step of 20 deterministic evaluation episodes of a separate env, after the "
         "stated number of env steps (ActiveTrack: mean reward per step). Cells show mean ± std over seeds (number of "
         "seeds); IQM columns show the interquartile mean over runs × tasks (the seeds that every task of the domain has) "
-        "with its 95% stratified-bootstrap "
-        f"confidence interval (rliable, {reps} replications).",
+        f"with its 95% stratified-bootstrap confidence interval (rliable, {reps} replications).",
         "",
         f"## Table I: success after {setting[0]} env steps, {setting[1]} demonstrations"
         + (f", settings {setting[2]}" if setting[2] else ""),

@@ -43,6 +43,11 @@ def _exit_with_runner(runner_pid: int) -> None:
     threading.Thread(target=watch, daemon=True).start()
 
 
+def _release_claims(running: dict[Future, tuple[Cell, Claim, float]]) -> None:
+    for _, claim, _ in list(running.values()):
+        claim.release()
+
+
 @contextmanager
 def _claims_released_on_sigterm(running: dict[Future, tuple[Cell, Claim, float]]) -> Iterator[None]:
     """A runner stopped with SIGTERM (a scheduler ending the job) gives its cells back at once, so that runners on
@@ -53,8 +58,7 @@ def _claims_released_on_sigterm(running: dict[Future, tuple[Cell, Claim, float]]
         return
 
     def release_and_die(signum: int, frame: Any) -> None:
-        for _, claim, _ in list(running.values()):
-            claim.release()
+        _release_claims(running)
         signal.signal(signum, signal.SIG_DFL)
         os.kill(os.getpid(), signum)
 
@@ -182,8 +186,7 @@ def run_sweep(
                         claim.release()
     finally:
         stop.set()
-        for _, claim, _ in running.values():
-            claim.release()
+        _release_claims(running)
     progress.say("sweep finished" if progress.done == progress.total else "runner stopped; run again to resume")
     return records
 
