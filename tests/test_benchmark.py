@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import gymnasium as gym
@@ -17,8 +18,8 @@ import pytest
 
 from sb3_dex.benchmark import Cell, make_cells, parse_seeds, parse_tasks, preset_cells
 from sb3_dex.benchmark.cells import Claim, result_path
-from sb3_dex.benchmark.report import load_records, table_one, table_two, write_report
-from sb3_dex.benchmark.train import evaluate
+from sb3_dex.benchmark.report import load_records, plot_curves, table_one, table_two, write_report
+from sb3_dex.benchmark.train import _Evaluation, evaluate, run_cell
 
 TESTS = Path(__file__).parent
 TINY = [
@@ -139,6 +140,7 @@ def test_tiny_sweep_is_killed_resumes_and_reports(tmp_path):
     for name, mtime in done_before.items():
         assert done_after[name] == mtime
     assert "[done 4/4" in output and "sweep finished" in output
+    assert "Traceback" not in output and "will be truncated" not in output  # a resume is not an accident to warn of
 
     record = json.loads(next(results.glob("dex__*.json")).read_text())
     assert record["cell"]["algo"] == "dex" and record["cell"]["steps"] == 1500
@@ -225,11 +227,13 @@ def test_evaluation_scores_the_last_step_or_the_mean_reward():
     assert -1.0 < score < 1.0  # the mean per-step reward of a task without a success flag
 
 
-def _fake_records(folder: Path, scores: dict[str, dict[str, list[float]]], n_demos: int = 100) -> None:
+def _fake_records(
+    folder: Path, scores: dict[str, dict[str, list[float]]], n_demos: int = 100, eval_episodes: int = 20
+) -> None:
     for algo, by_task in scores.items():
         for task, values in by_task.items():
             for seed, value in enumerate(values):
-                cell = Cell(algo, task, seed, n_demos=n_demos)
+                cell = Cell(algo, task, seed, n_demos=n_demos, eval_episodes=eval_episodes)
                 record = {
                     "cell": cell.to_dict(),
                     "score": value,
@@ -265,6 +269,36 @@ def test_report_matches_the_result_files(tmp_path):
     assert "| 10 | 0.25 ± 0.11 (4)" in demos_table
     path = write_report([tmp_path], tmp_path / "out" / "results", "python -m sb3_dex.benchmark report", reps=500)
     assert "Table II" in path.read_text()
+    assert "last step of 20 deterministic evaluation episodes" in path.read_text()
+
+
+def test_report_states_the_evaluation_episodes_of_the_runs(tmp_path):
+    _fake_records(tmp_path, {"dex": {"NeedleReach-v0": [1.0]}}, eval_episodes=5)
+    path = write_report([tmp_path], tmp_path / "results", "python -m sb3_dex.benchmark report", reps=100)
+    assert "last step of 5 deterministic evaluation episodes" in path.read_text()
+    _fake_records(tmp_path, {"td3": {"NeedleReach-v0": [1.0]}})
+    path = write_report([tmp_path], tmp_path / "results", "python -m sb3_dex.benchmark report", reps=100)
+    assert "last step of 5 or 20 deterministic evaluation episodes" in path.read_text()
+
+
+def test_learning_curves_keep_one_style_per_method_in_every_panel(tmp_path, monkeypatch):
+    """A method keeps its colour and dash in every panel even where another method has no runs, methods with
+    identical curves stay distinguishable, and the legend names every method."""
+    import matplotlib.pyplot as plt
+
+    figures = []
+    monkeypatch.setattr(plt, "close", figures.append)
+    _fake_records(tmp_path, {"dex": {"NeedlePick-v0": [1.0]}, "td3": {"NeedleReach-v0": [1.0], "NeedlePick-v0": [1.0]}})
+    plot_curves(load_records([tmp_path]), tmp_path / "curves.png")
+    (figure,) = figures
+    styles: dict[str, set] = {}
+    for ax in figure.axes:
+        for line in ax.get_lines():
+            styles.setdefault(line.get_label(), set()).add((line.get_color(), str(line.get_linestyle())))
+    assert set(styles) == {"DEX", "TD3+HER"} and all(len(s) == 1 for s in styles.values())
+    assert styles["DEX"] != styles["TD3+HER"]
+    assert [text.get_text() for text in figure.legends[0].get_texts()] == ["DEX", "TD3+HER"]
+    assert (tmp_path / "curves.png").stat().st_size > 0
 
 
 def test_published_results_are_the_report_of_the_committed_result_files():
@@ -275,3 +309,36 @@ def test_published_results_are_the_report_of_the_committed_result_files():
     assert f"# Benchmark results ({len(records)} runs)" in published
     table, _ = table_one(records)
     assert table in published
+
+
+def test_an_interrupted_cell_resumes_from_its_last_checkpoint_without_a_warning(tmp_path, monkeypatch):
+    """The cell is stopped right after its first checkpoint (mid-episode, as a kill would find it); the next run
+    continues from there, keeps the first evaluation, and does not warn about the episode the stop cut short."""
+    cell = Cell(
+        "td3",
+        "PointPickPlace-v0",
+        0,
+        steps=1000,
+        eval_every=500,
+        eval_episodes=2,
+        overrides=(("learning_starts", 100), ("batch_size", 16)),
+    )
+    checkpoint_on_step = _Evaluation._on_step
+
+    def stop_after_the_first_checkpoint(self):
+        if checkpoint_on_step(self) and self.curve:
+            raise KeyboardInterrupt
+        return True
+
+    monkeypatch.setattr(_Evaluation, "_on_step", stop_after_the_first_checkpoint)
+    with pytest.raises(KeyboardInterrupt):
+        run_cell(cell, tmp_path)
+    partial = tmp_path / "partial" / cell.name
+    first = json.loads((partial / "progress.json").read_text())["curve"]
+    assert [point[0] for point in first] == [500] and (partial / "replay_buffer.pkl").exists()
+
+    monkeypatch.setattr(_Evaluation, "_on_step", checkpoint_on_step)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("error", "The last trajectory in the replay buffer will be truncated")
+        record = run_cell(cell, tmp_path)
+    assert [point[0] for point in record["curve"]] == [500, 1000] and record["curve"][0] == first[0]

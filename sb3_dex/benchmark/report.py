@@ -49,6 +49,7 @@ SHORT = {
     "NeedleRegrasp-v0": "NeedleRegrasp",
     "BiPegTransfer-v0": "BiPegTransfer",
 }
+CURVE_DASHES = ["-", (0, (5, 2)), (0, (1, 1.5)), (0, (5, 2, 1, 2))]
 
 #: DEX's success after 100k env steps with 100 demonstrations in the paper's Table I, shown beside ours
 PAPER_DEX = {
@@ -241,8 +242,9 @@ def plot_curves(records: Sequence[dict[str, Any]], path: Path) -> None:
     cols = min(4, len(tasks))
     rows = -(-len(tasks) // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3 * rows), squeeze=False)
+    legend: dict[int, Any] = {}
     for ax, task in zip(axes.flat, tasks, strict=False):
-        for algo in _order(data):
+        for index, algo in enumerate(_order(data)):
             runs = list(data[algo].get(task, {}).values())
             if not runs:
                 continue
@@ -251,19 +253,24 @@ def plot_curves(records: Sequence[dict[str, Any]], path: Path) -> None:
                 continue
             values = np.array([[dict((int(p[0]), p[1]) for p in r["curve"])[s] for s in steps] for r in runs])
             mean, std = values.mean(0), values.std(0)
-            ax.plot(steps, mean, label=NAMES.get(algo, algo))
-            ax.fill_between(steps, mean - std, mean + std, alpha=0.2)
+            # One colour and dash per method in every panel, so methods with identical curves stay visible; markers
+            # show methods evaluated only once (imitation methods without training).
+            style = dict(color=f"C{index % 10}", linestyle=CURVE_DASHES[index % len(CURVE_DASHES)])
+            (line,) = ax.plot(steps, mean, label=NAMES.get(algo, algo), linewidth=1.6, marker="o", markersize=3, **style)
+            ax.fill_between(steps, mean - std, mean + std, alpha=0.2, color=style["color"])
+            legend.setdefault(index, line)
         ax.set_title(SHORT.get(task, task))
         ax.set_xlabel("env steps")
         ax.set_ylabel("mean reward / step" if task == "ActiveTrack-v0" else "success rate")
         ax.set_ylim(-0.02, 1.02)
     for ax in list(axes.flat)[len(tasks) :]:
         ax.axis("off")
-    handles, labels = axes.flat[0].get_legend_handles_labels()
-    if handles:
-        fig.legend(handles, labels, loc="lower center", ncol=min(6, len(labels)), bbox_to_anchor=(0.5, -0.02))
+    if legend:
+        lines = [legend[index] for index in sorted(legend)]
+        labels = [line.get_label() for line in lines]
+        fig.legend(lines, labels, loc="lower center", ncol=min(6, len(labels)), bbox_to_anchor=(0.5, -0.02))
     fig.tight_layout(rect=(0, 0.05, 1, 1))
-    atomic_save(path, lambda handle: fig.savefig(handle, format="png", dpi=90))
+    atomic_save(path, lambda handle: fig.savefig(handle, format="png", dpi=90, bbox_inches="tight"))
     plt.close(fig)
 
 
@@ -329,6 +336,7 @@ def write_report(folders: Sequence[Path], out: Path, command: str, reps: int = 2
     period = f"on {dates[0]}" if dates[0] == dates[-1] else f"between {dates[0]} and {dates[-1]}"
     revisions = sorted({str(r.get("git_revision")) for r in records})
     wall = [r["wall_time_s"] for r in records]
+    episodes = " or ".join(str(n) for n in sorted({r["cell"]["eval_episodes"] for r in records}))
     lines = [
         f"# Benchmark results ({len(records)} runs)",
         "",
@@ -337,10 +345,10 @@ def write_report(folders: Sequence[Path], out: Path, command: str, reps: int = 2
         "",
         f"- Runs finished {period}, code revisions {', '.join(f'`{r}`' for r in revisions)}.",
         f"- Hardware: {'; '.join(hosts)}. Median wall time per run {np.median(wall) / 60:.1f} min.",
-        "- Protocol: success rate at the last step of 20 deterministic evaluation episodes of a separate env, after the "
-        "stated number of env steps (ActiveTrack: mean reward per step). Cells show mean ± std over seeds (number of "
-        "seeds); IQM columns show the interquartile mean over runs × tasks (the seeds that every task of the domain has) "
-        f"with its 95% stratified-bootstrap confidence interval (rliable, {reps} replications).",
+        f"- Protocol: success rate at the last step of {episodes} deterministic evaluation episodes of a separate env, "
+        "after the stated number of env steps (ActiveTrack: mean reward per step). Cells show mean ± std over seeds "
+        "(number of seeds); IQM columns show the interquartile mean over runs × tasks (the seeds that every task of the "
+        f"domain has) with its 95% stratified-bootstrap confidence interval (rliable, {reps} replications).",
         "",
         f"## Table I: success after {setting[0]} env steps, {setting[1]} demonstrations"
         + (f", settings {setting[2]}" if setting[2] else ""),

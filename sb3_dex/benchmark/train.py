@@ -15,6 +15,7 @@ import shutil
 import socket
 import subprocess
 import time
+import warnings
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
@@ -108,7 +109,11 @@ def run_cell(cell: Cell, results: Path, demo_cache: Path | None = None) -> dict[
             curve, elapsed_before = progress["curve"], progress["wall_time_s"]
             model = type(model).load(partial / "model.zip", env=env, device="cpu")
             if isinstance(model, OffPolicyAlgorithm) and (partial / "replay_buffer.pkl").exists():
-                model.load_replay_buffer(partial / "replay_buffer.pkl")
+                with warnings.catch_warnings():
+                    # The checkpoint is taken mid-episode and the resumed env starts a new one, so closing the
+                    # stored episode early (what SB3 warns about) is exactly what a resume needs.
+                    warnings.filterwarnings("ignore", "The last trajectory in the replay buffer will be truncated")
+                    model.load_replay_buffer(partial / "replay_buffer.pkl")
 
         def checkpoint(trained: BaseAlgorithm, points: list[list[float]]) -> None:
             atomic_save(partial / "model.zip", trained.save)
