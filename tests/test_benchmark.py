@@ -339,6 +339,6 @@ def test_an_interrupted_cell_resumes_from_its_last_checkpoint_without_a_warning(
 
     monkeypatch.setattr(_Evaluation, "_on_step", checkpoint_on_step)
     with warnings.catch_warnings():
-        warnings.filterwarnings("error", "The last trajectory in the replay buffer will be truncated")
+        warnings.filterwarnings("error", category=UserWarning, module="stable_baselines3")
         record = run_cell(cell, tmp_path)
     assert [point[0] for point in record["curve"]] == [500, 1000] and record["curve"][0] == first[0]
