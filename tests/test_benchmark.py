@@ -3,6 +3,7 @@ runners through claims, and the report aggregates exactly the numbers in the res
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import signal
@@ -19,6 +20,7 @@ import pytest
 from sb3_dex.benchmark import Cell, make_cells, parse_seeds, parse_tasks, preset_cells
 from sb3_dex.benchmark.cells import Claim, result_path
 from sb3_dex.benchmark.report import load_records, plot_curves, table_one, table_two, write_report
+from sb3_dex.benchmark.runner import Progress
 from sb3_dex.benchmark.train import _Evaluation, evaluate, run_cell
 
 TESTS = Path(__file__).parent
@@ -183,6 +185,15 @@ def test_claims_are_exclusive_and_dead_owners_are_taken_over(tmp_path):
     # a claim left by a process that no longer exists on this host is stale at once
     second.path.write_text(f"{os.uname().nodename}:999999")
     assert Claim(tmp_path, cell).acquire()
+
+
+def test_eta_counts_the_whole_wall_time_of_a_resumed_cell():
+    # a cell resumed at 90k steps finishes within minutes of the runner's start, but its record holds
+    # the 40 minutes it took in all: that, not the runner's share of it, is what the cells left will take
+    progress = Progress(total=6, already_done=0, jobs=2, stream=io.StringIO())
+    progress.finished("dex__NeedlePick-v0__seed0", {"score": 1.0, "wall_time_s": 2400.0})
+    assert "left 5 | ETA 1h40m]" in progress.line()
+    assert "finished dex__NeedlePick-v0__seed0: score 1.000 in 40.0 min" in progress.stream.getvalue()
 
 
 def test_failed_cell_is_recorded_and_does_not_stop_the_sweep(tmp_path):

@@ -43,13 +43,13 @@ def _exit_with_runner(runner_pid: int) -> None:
     threading.Thread(target=watch, daemon=True).start()
 
 
-def _release_claims(running: dict[Future, tuple[Cell, Claim, float]]) -> None:
-    for _, claim, _ in list(running.values()):
+def _release_claims(running: dict[Future, tuple[Cell, Claim]]) -> None:
+    for _, claim in list(running.values()):
         claim.release()
 
 
 @contextmanager
-def _claims_released_on_sigterm(running: dict[Future, tuple[Cell, Claim, float]]) -> Iterator[None]:
+def _claims_released_on_sigterm(running: dict[Future, tuple[Cell, Claim]]) -> Iterator[None]:
     """A runner stopped with SIGTERM (a scheduler ending the job) gives its cells back at once, so that runners on
     other machines take them over now rather than after an hour without heartbeat; then it dies as SIGTERM would.
     Only the main thread can install signal handlers: a sweep started from another thread keeps the default."""
@@ -90,7 +90,6 @@ class Progress:
         self.running = 0
         self.elsewhere = 0
         self.durations: list[float] = []
-        self.start = time.time()
 
     def line(self) -> str:
         left = self.total - self.done - self.running - self.elsewhere
@@ -104,6 +103,13 @@ class Progress:
 
     def say(self, message: str) -> None:
         print(f"{time.strftime('%H:%M:%S')} {self.line()} {message}", file=self.stream, flush=True)
+
+    def finished(self, name: str, record: dict[str, Any]) -> None:
+        # the record's wall time spans every resumed segment of the cell: timing only this runner's
+        # segment would make a sweep that starts by finishing interrupted cells promise far too early an end
+        self.done += 1
+        self.durations.append(record["wall_time_s"])
+        self.say(f"finished {name}: score {record['score']:.3f} in {record['wall_time_s'] / 60:.1f} min")
 
 
 def run_sweep(
@@ -130,7 +136,7 @@ def run_sweep(
         raise ValueError(f"backend must be 'local' or 'ray', got {backend!r}")
 
     records: list[dict[str, Any]] = []
-    running: dict[Future, tuple[Cell, Claim, float]] = {}
+    running: dict[Future, tuple[Cell, Claim]] = {}
     pending = list(todo)
     stop = threading.Event()
     heart = threading.Thread(target=_heartbeats, args=(running, stop), daemon=True)
@@ -161,14 +167,14 @@ def run_sweep(
                         progress.say(f"skipped {cell.name}: another runner has claimed it")
                         continue
                     future = pool.submit(_work, cell.to_dict(), str(results), str(demo_cache), tuple(gym_packages))
-                    running[future] = (cell, claim, time.time())
+                    running[future] = (cell, claim)
                     progress.running = len(running)
                     progress.say(f"started {cell.name}")
                 if not running:
                     break
                 finished, _ = wait(list(running), return_when=FIRST_COMPLETED)
                 for future in finished:
-                    cell, claim, began = running.pop(future)
+                    cell, claim = running.pop(future)
                     progress.running = len(running)
                     try:
                         record = future.result()
@@ -177,11 +183,7 @@ def run_sweep(
                         progress.say(f"FAILED {cell.name}: {type(exc).__name__}: {exc}")
                     else:
                         records.append(record)
-                        progress.done += 1
-                        progress.durations.append(time.time() - began)
-                        progress.say(
-                            f"finished {cell.name}: score {record['score']:.3f} in {record['wall_time_s'] / 60:.1f} min"
-                        )
+                        progress.finished(cell.name, record)
                     finally:
                         claim.release()
     finally:
@@ -191,9 +193,9 @@ def run_sweep(
     return records
 
 
-def _heartbeats(running: dict[Future, tuple[Cell, Claim, float]], stop: threading.Event) -> None:
+def _heartbeats(running: dict[Future, tuple[Cell, Claim]], stop: threading.Event) -> None:
     while not stop.wait(HEARTBEAT_S):
-        for _, claim, _ in list(running.values()):
+        for _, claim in list(running.values()):
             claim.heartbeat()
 
 
@@ -218,8 +220,7 @@ def _run_ray(
             if load_result(result_path(results, cell)) is None:
                 atomic_write_json(result_path(results, cell), record)
             records.append(record)
-            progress.done += 1
-            progress.say(f"finished {cell.name}: score {record['score']:.3f}")
+            progress.finished(cell.name, record)
     return records
 
 
