@@ -1,0 +1,1 @@
+"""Machinery that several algorithms of the package share."""
