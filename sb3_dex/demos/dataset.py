@@ -344,9 +344,22 @@ class Demonstrations(Sequence[Episode]):
 
 
 def as_demonstrations(demos: Demonstrations | str | os.PathLike[str] | Iterable[Any], trusted: bool = False) -> Demonstrations:
-    """Accept a :class:`Demonstrations`, a file path, or an iterable of episodes (Episode or Minari-style dicts)."""
+    """Accept a :class:`Demonstrations`, a file path, or an iterable of episodes (Episode or Minari-style dicts).
+
+    Paths of other formats: ``"minari:<dataset id or folder>"`` reads a local Minari dataset
+    (:func:`sb3_dex.demos.minari.from_minari`), a ``.hdf5``/``.h5`` file is read as robomimic-style HDF5 with the
+    observation keys inferred (:func:`sb3_dex.demos.hdf5.load_robomimic`).
+    """
     if isinstance(demos, Demonstrations):
         return demos
+    if isinstance(demos, str) and demos.startswith("minari:"):
+        from sb3_dex.demos.minari import from_minari
+
+        return from_minari(demos[len("minari:") :])
+    if isinstance(demos, (str, os.PathLike)) and os.fspath(demos).lower().endswith((".hdf5", ".h5")):
+        from sb3_dex.demos.hdf5 import load_robomimic
+
+        return load_robomimic(demos)
     if isinstance(demos, (str, os.PathLike)):
         return Demonstrations.load(demos, trusted=trusted)
     return Demonstrations(list(demos))  # type: ignore[arg-type]
