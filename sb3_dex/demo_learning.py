@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 import os
+import pathlib
 from collections.abc import Iterable
 from typing import Any, ClassVar, Literal
 
@@ -31,7 +32,17 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
 from sb3_dex.buffers import DemoHerReplayBuffer, DemoReplayBuffer, check_goal_space
-from sb3_dex.demos import DemoError, Demonstrations, as_demonstrations, cached_demonstrations, collect_demonstrations
+from sb3_dex.common.checks import check_choice, check_int, check_real, check_seed
+from sb3_dex.demos import (
+    DemoError,
+    Demonstrations,
+    NoExpertError,
+    as_demonstrations,
+    cached_demonstrations,
+    collect_demonstrations,
+    find_expert,
+)
+from sb3_dex.fileio import atomic_write
 
 DemoSource = Demonstrations | str | os.PathLike[str] | Iterable[Any] | None
 TargetClip = Literal["auto"] | tuple[float, float] | None
@@ -76,15 +87,34 @@ class NormalizedOffPolicyMixin:
     optimize_memory_usage: bool
 
     def _init_normalized(self, target_clip: TargetClip, device: th.device | str) -> None:
-        if isinstance(target_clip, tuple):
-            low, high = target_clip
-            if not low < high:
-                raise ValueError(f"target_clip must be (low, high) with low < high, got {target_clip}")
-        self.target_clip = target_clip
+        self._check_off_policy_arguments()
+        self.target_clip = _checked_target_clip(target_clip)
         self._target_clip_range: tuple[float, float] | None = None
         self._target_clip_decided = False
         self._normalized_upto = 0
         _report_device(device, type(self).__name__)
+
+    def _check_off_policy_arguments(self) -> None:
+        """The SB3 hyperparameters every algorithm of the project shares, checked before anything is built: SB3
+        itself accepts most bad values and fails (or silently misbehaves) only at the first update."""
+        check_real("gamma", self.gamma, 0.0, 1.0, high_open=True)
+        check_real("tau", self.tau, 0.0, 1.0, low_open=True)
+        check_int("buffer_size", self.buffer_size, minimum=1)
+        check_int("batch_size", self.batch_size, minimum=1)
+        check_int("learning_starts", self.learning_starts, minimum=0)
+        check_int("gradient_steps", self.gradient_steps, minimum=1, also=(-1,))
+        check_int("n_steps", getattr(self, "n_steps", 1), minimum=1)
+        check_int("stats_window_size", self._stats_window_size, minimum=1)  # type: ignore[attr-defined]
+        check_seed("seed", self.seed)
+        _check_train_freq(self.train_freq)  # type: ignore[attr-defined]
+        if not callable(self.learning_rate):  # type: ignore[attr-defined]
+            check_real("learning_rate", self.learning_rate, 0.0, low_open=True)  # type: ignore[attr-defined]
+        # TD3-family arguments, where the algorithm has them
+        if hasattr(self, "policy_delay"):
+            check_int("policy_delay", self.policy_delay, minimum=1)
+        for name in ("target_policy_noise", "target_noise_clip"):
+            if hasattr(self, name):
+                check_real(name, getattr(self, name), 0.0)
 
     # ------------------------------------------------------------------------------------------- buffers
     def _default_replay_buffer_class(self, goal_env: bool) -> type[ReplayBuffer] | None:
@@ -103,6 +133,35 @@ class NormalizedOffPolicyMixin:
         super()._setup_model()  # type: ignore[misc]
         if deferred:
             self.replay_buffer = None
+
+    def save(
+        self,
+        path: str | pathlib.Path | Any,
+        exclude: Iterable[str] | None = None,
+        include: Iterable[str] | None = None,
+    ) -> None:
+        """SB3's ``save``, written atomically: a crash or kill while saving leaves the previous file intact.
+
+        :param path: file (``.zip`` is added when it has no suffix, as SB3 does) or binary file object
+        :param exclude: names of parameters to leave out, in addition to the default ones
+        :param include: names of parameters to keep that are left out by default
+        """
+        if not isinstance(path, (str, os.PathLike)):
+            super().save(path, exclude, include)  # type: ignore[misc]
+            return
+        with atomic_write(_with_suffix(path, "zip")) as handle:
+            super().save(handle, exclude, include)  # type: ignore[misc]
+
+    def save_replay_buffer(self, path: str | pathlib.Path | Any) -> None:
+        """SB3's ``save_replay_buffer``, written atomically (``.pkl`` is added when the path has no suffix).
+
+        :param path: file or binary file object
+        """
+        if not isinstance(path, (str, os.PathLike)):
+            super().save_replay_buffer(path)  # type: ignore[misc]
+            return
+        with atomic_write(_with_suffix(path, "pkl")) as handle:
+            super().save_replay_buffer(handle)  # type: ignore[misc]
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         super().set_env(env, force_reset)  # type: ignore[misc]
@@ -177,7 +236,8 @@ class NormalizedOffPolicyMixin:
             rewards.append(demo_store.rewards[: demo_store.size()].ravel())
         seen = np.unique(np.concatenate(rewards))
         sparse = bool(np.isin(seen, (-1.0, 0.0)).all())
-        clip = (-self.target_bound / (1.0 - self.gamma), 0.0) if sparse else None
+        # without discount (gamma set to 1 after construction) the returns have no bound to clip to
+        clip = (-self.target_bound / (1.0 - self.gamma), 0.0) if sparse and self.gamma < 1.0 else None
         logger.info(
             "%s: rewards seen so far are %s, so the critic target is %s.",
             type(self).__name__,
@@ -217,8 +277,18 @@ class DemoLearningMixin(NormalizedOffPolicyMixin):
         demo_cache_dir: str | None,
         trust_demo_file: bool,
     ) -> None:
-        if n_demos < 1:
-            raise ValueError(f"n_demos must be >= 1, got {n_demos}")
+        check_int("n_demos", n_demos, minimum=1)
+        check_seed("demo_seed", demo_seed)
+        check_choice("trust_demo_file", trust_demo_file, (True, False))
+        if demo_cache_dir is not None and not isinstance(demo_cache_dir, (str, os.PathLike)):
+            raise ValueError(f"demo_cache_dir must be a folder (str or path) or None, got {demo_cache_dir!r}")
+        if not isinstance(demonstrations, (Demonstrations, str, os.PathLike, Iterable, type(None))) or isinstance(
+            demonstrations, (bytes, dict)
+        ):
+            raise ValueError(
+                "demonstrations must be a demo file path, a Demonstrations, a list of episodes or None (collect them), "
+                f"got {type(demonstrations).__name__}"
+            )
         self.demonstrations = demonstrations
         self.n_demos = n_demos
         self.demo_seed = demo_seed
@@ -236,7 +306,37 @@ class DemoLearningMixin(NormalizedOffPolicyMixin):
                 f"{type(self).__name__} needs a replay buffer that holds demonstrations (DemoHerReplayBuffer or "
                 f"DemoReplayBuffer), got {self.replay_buffer_class.__name__}"
             )
+        self._check_demo_source()
         super()._setup_model()
+
+    def _check_demo_source(self) -> None:
+        """Refuse now, not when ``learn`` starts, a Box-observation env that can give no demonstrations when none
+        were given.
+
+        Runs in ``_setup_model``, so a loaded model is checked with the attributes of its file (a model trained with
+        in-memory demos gets them again through ``add_demonstrations``). Goal envs are checked when ``learn`` starts:
+        a goal-env model is also built on a stand-in env that has only the task's spaces, to export it for
+        deployment (docs/deployment.md)."""
+        if (
+            self.demonstrations is not None
+            or self._demo_origin == "in-memory episodes"
+            or self.env is None
+            or is_goal_space(self.observation_space)
+        ):
+            return
+        base = self.env.unwrapped
+        if isinstance(base, DummyVecEnv):
+            find_expert(base.envs[0])  # its NoExpertError says what to pass instead
+            return
+        spec = self.env.get_attr("spec", indices=[0])[0]
+        if spec is None or spec.id not in gym_registry:
+            raise self._no_demo_source()
+
+    def _no_demo_source(self) -> NoExpertError:
+        return NoExpertError(
+            f"{type(self).__name__} needs demonstrations: pass demonstrations=<file or episodes>, or use a registered "
+            "env with a scripted expert (expert_action(obs)) so they can be collected automatically"
+        )
 
     def _setup_learn(
         self,
@@ -256,7 +356,7 @@ class DemoLearningMixin(NormalizedOffPolicyMixin):
         Their observations also enter the normaliser's statistics (as in the reference).
         """
         demos = as_demonstrations(demonstrations, trusted=self.trust_demo_file)  # type: ignore[arg-type]
-        demos.check_spaces(self.observation_space, self.action_space)
+        demos.check_spaces(self.observation_space, self.action_space, env_id=self._env_id())
         if self.replay_buffer is None:
             raise RuntimeError(f"{type(self).__name__} has no replay buffer yet: pass an env (load(path, env=env) or set_env)")
         self.replay_buffer.add_demonstrations(demos, scale_action=self.policy.scale_action)
@@ -319,10 +419,14 @@ class DemoLearningMixin(NormalizedOffPolicyMixin):
                 "%s: no demonstrations were given; collecting %d episodes with the env's scripted expert.", name, self.n_demos
             )
             return collect_demonstrations(base.envs[0], self.n_demos, seed=seed, progress_bar=self.verbose > 0)
-        raise DemoError(
-            f"{name} needs demonstrations: pass demonstrations=<file or episodes>, or use a registered env with a "
-            "scripted expert (expert_action(obs)) so they can be collected automatically"
-        )
+        raise self._no_demo_source()
+
+    def _env_id(self) -> str | None:
+        """The gymnasium id of the training env, if it has one."""
+        if self.env is None:
+            return None
+        spec = self.env.get_attr("spec", indices=[0])[0]
+        return spec.id if spec is not None else None
 
     def _single_instance_env(self, spec: EnvSpec) -> gym.Env | None:
         """The training env itself, to collect with, when its class allows one instance per process (SurRoL's):
@@ -361,6 +465,34 @@ def _report_device(requested: th.device | str, name: str) -> None:
     elif str(requested) == "auto" and not _said["cpu"]:
         logger.info("%s: no CUDA device found; running on the CPU.", name)
         _said["cpu"] = True
+
+
+def _checked_target_clip(target_clip: Any) -> TargetClip:
+    """``"auto"``, ``None`` or a finite ``(low, high)`` pair with ``low < high`` (a list from a YAML file too)."""
+    if target_clip is None or target_clip == "auto":
+        return target_clip
+    if isinstance(target_clip, (tuple, list)) and len(target_clip) == 2:
+        low, high = (check_real(f"target_clip[{i}]", bound) for i, bound in enumerate(target_clip))
+        if low < high:
+            return (low, high)
+    raise ValueError(f"target_clip must be 'auto', None or (low, high) with low < high, got {target_clip!r}")
+
+
+def _check_train_freq(train_freq: Any) -> None:
+    """An int ``>= 1`` or ``(n, "step" | "episode")``, as SB3 reads it (or the ``TrainFreq`` it makes of it)."""
+    if isinstance(train_freq, (tuple, list)) and len(train_freq) == 2:
+        check_int("train_freq[0]", train_freq[0], minimum=1)
+        check_choice("train_freq[1]", getattr(train_freq[1], "value", train_freq[1]), ("step", "episode"))
+        return
+    if isinstance(train_freq, (tuple, list)):
+        raise ValueError(f"train_freq must be an integer >= 1 or (n, 'step' | 'episode'), got {train_freq!r}")
+    check_int("train_freq", train_freq, minimum=1)
+
+
+def _with_suffix(path: str | os.PathLike[str], suffix: str) -> pathlib.Path:
+    """The file SB3 writes for ``path``: ``.suffix`` added when the name has none."""
+    target = pathlib.Path(path)
+    return target if target.suffix else target.with_name(f"{target.name}.{suffix}")
 
 
 def _update_vec_normalize(vec_normalize: VecNormalize, observations: np.ndarray | dict[str, np.ndarray]) -> None:

@@ -2,27 +2,86 @@
 
 Every writer goes through :func:`atomic_write`: the content is written to a temporary file in the destination's
 folder, flushed and fsynced, then renamed over the destination. A process killed at any moment therefore leaves
-either the old file or the new one, never a half-written file that a later run would trust.
+either the old file or the new one, never a half-written file that a later run would trust. The file gets the
+permissions any other file of the process would get (``0666`` less the umask), so a shared results folder stays
+shared. A temporary file is named after its destination, host and process (``.NAME.<pid>@<host>.<random>.tmp``):
+the next write to the same destination removes the ones a killed process of this host left behind.
 """
 
 from __future__ import annotations
 
 import contextlib
+import glob
 import json
 import os
+import socket
 import tempfile
+import threading
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO, Any
 
 from filelock import FileLock
 
+_HOST = socket.gethostname().replace(os.sep, "_")
+_umask_lock = threading.Lock()
+
+
+def process_umask() -> int:
+    """The process's umask (read without changing it where ``/proc`` allows)."""
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except OSError:
+        pass
+    with _umask_lock:
+        mask = os.umask(0o022)
+        os.umask(mask)
+    return mask
+
+
+def pid_alive(pid: int) -> bool:
+    """Whether a process with this id exists on this host."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _temporary_prefix(dest: Path) -> str:
+    return f".{dest.name}."
+
+
+def remove_stale_temporaries(path: str | os.PathLike[str]) -> list[Path]:
+    """Delete the temporary files of :func:`atomic_write` to ``path`` whose writer (a process of this host) is gone.
+
+    :param path: the destination whose temporaries to clean
+    :return: the files removed
+    """
+    dest = Path(path)
+    prefix = _temporary_prefix(dest)
+    removed = []
+    for candidate in dest.parent.glob(f"{glob.escape(prefix)}*.tmp"):
+        writer = candidate.name[len(prefix) : -len(".tmp")].rpartition(".")[0]
+        pid, _, host = writer.partition("@")
+        if host == _HOST and pid.isdigit() and not pid_alive(int(pid)):
+            with contextlib.suppress(FileNotFoundError):
+                candidate.unlink()
+                removed.append(candidate)
+    return removed
+
 
 @contextlib.contextmanager
 def atomic_write(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO[Any]]:
     """Open a temporary file next to ``path`` for writing; on success it replaces ``path`` atomically.
 
-    On any exception the temporary file is removed and ``path`` is left untouched.
+    On any exception the temporary file is removed and ``path`` is left untouched. The new file has the
+    permissions ``0666`` less the process umask, as ``open`` would give it.
 
     :param path: destination
     :param mode: ``"wb"`` or ``"w"``
@@ -31,8 +90,11 @@ def atomic_write(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO[
         raise ValueError(f"atomic_write supports modes 'wb' and 'w', got {mode!r}")
     dest = Path(path)
     dest.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent)
+    remove_stale_temporaries(dest)
+    fd, tmp_name = tempfile.mkstemp(prefix=f"{_temporary_prefix(dest)}{os.getpid()}@{_HOST}.", suffix=".tmp", dir=dest.parent)
     try:
+        # mkstemp makes the file private (0600) whatever the umask
+        os.fchmod(fd, 0o666 & ~process_umask())
         with os.fdopen(fd, mode) as handle:
             yield handle
             handle.flush()
@@ -43,6 +105,40 @@ def atomic_write(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO[
             os.unlink(tmp_name)
         raise
     _fsync_dir(dest.parent)
+
+
+def check_writable(path: str | os.PathLike[str]) -> Path:
+    """Make sure a file can be written at ``path`` (its folder is created if needed), before any work is spent on it.
+
+    :param path: the file to be written
+    :return: the path
+    :raises OSError: with a message naming the path when the folder cannot be created or written to, or ``path`` is
+        a folder
+    """
+    dest = Path(path)
+    if dest.is_dir():
+        raise IsADirectoryError(f"cannot write {dest}: it is a folder")
+    check_writable_folder(dest.parent)
+    return dest
+
+
+def check_writable_folder(folder: str | os.PathLike[str]) -> Path:
+    """Make sure files can be created in ``folder`` (created if needed): by creating one, as permissions alone do
+    not tell (root, read-only mounts, ACLs).
+
+    :param folder: the folder
+    :return: the folder
+    :raises OSError: with a message naming the folder
+    """
+    target = Path(folder)
+    try:
+        target.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".sb3_dex-write-test.", dir=target)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise type(exc)(f"cannot write to the folder {target}: {exc.strerror or exc}") from exc
+    return target
 
 
 def _fsync_dir(folder: Path) -> None:

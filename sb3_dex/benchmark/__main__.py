@@ -6,55 +6,130 @@ Examples::
     python -m sb3_dex.benchmark run --algos dex,ddpgbc,td3 --tasks psm --seeds 0-4 --steps 100000 --jobs 2
     python -m sb3_dex.benchmark status --preset shard-a
     python -m sb3_dex.benchmark report --results results --out docs/results
+
+Exit status of ``run``: 0 when no cell failed (every cell has its result, or is being run by another runner); 1
+when at least one cell failed (its error is in ``<results>/failures/``; the next run retries it); 2 for a usage
+error, found before any worker starts (argparse's convention); 130 when interrupted.
 """
 
 from __future__ import annotations
 
 import argparse
 import ast
+import importlib.util
+import inspect
 import shlex
 import sys
 from pathlib import Path
 
 from sb3_dex.benchmark.cells import PRESETS, Cell, make_cells, parse_seeds, parse_tasks, preset_cells
 from sb3_dex.benchmark.runner import cpu_count, run_sweep, status
+from sb3_dex.common.checks import check_env_id, check_int, import_modules, int_arg
+from sb3_dex.fileio import check_writable_folder
 
 
 def _cells(args: argparse.Namespace) -> list[Cell]:
+    """The cells the arguments describe, every name and number checked (ValueError naming the argument)."""
+    algos = _algos(args.algos) if args.algos else None
+    tasks = _tasks(args.tasks, args.gym_packages) if args.tasks else None
+    seeds = _seeds(args.seeds) if args.seeds else None
     if args.preset:
         cells = preset_cells(args.preset, steps=args.steps)
-        if args.algos:
-            cells = [c for c in cells if c.algo in args.algos.split(",")]
-        if args.tasks:
-            cells = [c for c in cells if c.task in parse_tasks(args.tasks)]
-        if args.seeds:
-            cells = [c for c in cells if c.seed in parse_seeds(args.seeds)]
-        return cells
-    if not (args.algos and args.tasks and args.seeds):
-        raise SystemExit("give --preset, or all of --algos, --tasks and --seeds")
-    n_demos = [int(n) for n in args.n_demos.split(",")]
-    overrides = dict(_parse_setting(text) for text in args.set)
-    return make_cells(
-        args.algos.split(","),
-        parse_tasks(args.tasks),
-        parse_seeds(args.seeds),
-        steps=args.steps,
-        n_demos=n_demos,
-        overrides=[overrides],
-        eval_every=args.eval_every,
-        eval_episodes=args.eval_episodes,
-    )
+        cells = [
+            c
+            for c in cells
+            if (algos is None or c.algo in algos) and (tasks is None or c.task in tasks) and (seeds is None or c.seed in seeds)
+        ]
+    elif not (algos and tasks and seeds):
+        raise ValueError("give --preset, or all of --algos, --tasks and --seeds")
+    else:
+        n_demos = [check_int("--n-demos", _integer("--n-demos", n), minimum=1) for n in args.n_demos.split(",")]
+        overrides = dict(_parse_setting(text) for text in args.set)
+        _check_settings(overrides, algos)
+        cells = make_cells(
+            algos,
+            tasks,
+            seeds,
+            steps=args.steps,
+            n_demos=n_demos,
+            overrides=[overrides],
+            eval_every=args.eval_every,
+            eval_episodes=args.eval_episodes,
+        )
+    if not cells:
+        raise ValueError("no cell matches: --algos, --tasks and --seeds select nothing of the preset")
+    return cells
+
+
+def _algos(text: str) -> list[str]:
+    from sb3_dex.baselines import PRESETS as ALGORITHM_PRESETS
+
+    names = [name.strip() for name in text.split(",") if name.strip()]
+    unknown = [name for name in names if name not in ALGORITHM_PRESETS]
+    if unknown or not names:
+        raise ValueError(
+            f"--algos: unknown algorithm {', '.join(unknown) or repr(text)}; choose from {', '.join(ALGORITHM_PRESETS)}"
+        )
+    return names
+
+
+def _tasks(text: str, gym_packages: list[str]) -> list[str]:
+    importlib.import_module("surgical_envs")
+    import_modules("--gym-packages", gym_packages)
+    tasks = parse_tasks(text)
+    if not tasks:
+        raise ValueError(f"--tasks selects no task: {text!r}")
+    return [check_env_id("--tasks", task) for task in tasks]
+
+
+def _seeds(text: str) -> list[int]:
+    try:
+        seeds = parse_seeds(text)
+    except ValueError:
+        raise ValueError(f"--seeds must be seeds >= 0 as ranges and lists, e.g. 0-4 or 0,3, got {text!r}") from None
+    if not seeds or min(seeds) < 0:
+        raise ValueError(f"--seeds must select at least one seed >= 0 (e.g. 0-4 or 0,3), got {text!r}")
+    return seeds
+
+
+def _integer(name: str, text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise ValueError(f"{name} must be comma-separated integers, got {text!r}") from None
 
 
 def _parse_setting(text: str) -> tuple[str, object]:
     """``key=value`` with a Python literal value (``alpha=1.0``, ``guidance='actor'``); other values stay strings."""
     key, sep, value = text.partition("=")
     if not sep or not key.isidentifier():
-        raise SystemExit(f"--set expects key=value, got {text!r}")
+        raise ValueError(f"--set expects key=value, got {text!r}")
     try:
         return key, ast.literal_eval(value)
     except (ValueError, SyntaxError):
         return key, value
+
+
+def _check_settings(overrides: dict[str, object], algos: list[str]) -> None:
+    """Every ``--set`` key must be a constructor argument of every algorithm of the sweep."""
+    from sb3_dex.baselines import PRESETS as ALGORITHM_PRESETS
+
+    for algo in algos:
+        accepted = inspect.signature(ALGORITHM_PRESETS[algo][0].__init__).parameters
+        if any(parameter.kind is inspect.Parameter.VAR_KEYWORD for parameter in accepted.values()):
+            continue
+        unknown = sorted(set(overrides) - set(accepted))
+        if unknown:
+            raise ValueError(f"--set {', '.join(unknown)}: not an argument of {algo} ({ALGORITHM_PRESETS[algo][0].__name__})")
+
+
+def _check_run(args: argparse.Namespace) -> None:
+    """What would only fail once workers run: the folders to write, the backend."""
+    check_writable_folder(args.results)
+    if args.demo_cache is not None:
+        check_writable_folder(args.demo_cache)
+    if args.backend == "ray" and importlib.util.find_spec("ray") is None:
+        raise ValueError("--backend ray needs Ray: pip install 'ray[default]' (and `ray start` on every machine)")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -68,10 +143,10 @@ def main(argv: list[str] | None = None) -> int:
         cmd.add_argument("--algos", help="comma-separated algorithm presets, e.g. dex,ddpgbc,td3")
         cmd.add_argument("--tasks", help="psm, bipsm, ecm, all, or comma-separated env ids")
         cmd.add_argument("--seeds", help="e.g. 0-4 or 0,3")
-        cmd.add_argument("--steps", type=int, default=100_000, help="env steps per run (default 100000)")
+        cmd.add_argument("--steps", type=int_arg(1), default=100_000, help="env steps per run (default 100000)")
         cmd.add_argument("--n-demos", default="100", help="comma-separated demo counts (default 100)")
-        cmd.add_argument("--eval-every", type=int, default=10_000)
-        cmd.add_argument("--eval-episodes", type=int, default=20)
+        cmd.add_argument("--eval-every", type=int_arg(1), default=10_000, help="env steps between evaluations")
+        cmd.add_argument("--eval-episodes", type=int_arg(1), default=20, help="episodes per evaluation")
         cmd.add_argument(
             "--set",
             action="append",
@@ -80,15 +155,15 @@ def main(argv: list[str] | None = None) -> int:
             help="constructor argument overriding the algorithm preset (repeatable), e.g. --set alpha=1.0",
         )
         cmd.add_argument("--results", type=Path, default=Path("results"), help="results folder (default results/)")
+        cmd.add_argument("--gym-packages", nargs="*", default=[], help="extra modules to import (they register envs)")
         if name == "run":
-            cmd.add_argument("--jobs", type=int, default=min(2, cpu_count()), help="parallel worker processes")
+            cmd.add_argument("--jobs", type=int_arg(1), default=min(2, cpu_count()), help="parallel worker processes")
             cmd.add_argument("--backend", choices=("local", "ray"), default="local")
             cmd.add_argument("--demo-cache", type=Path, default=None, help="demo cache folder (default <results>/demos)")
-            cmd.add_argument("--gym-packages", nargs="*", default=[], help="extra modules to import (they register envs)")
     report = sub.add_parser("report", help="aggregate result files into tables and plots")
     report.add_argument("--results", type=Path, nargs="+", default=[Path("results")])
     report.add_argument("--out", type=Path, default=Path("docs/results"), help="output stem: <out>.md, <out>_*.png")
-    report.add_argument("--reps", type=int, default=20_000, help="bootstrap replications")
+    report.add_argument("--reps", type=int_arg(1), default=20_000, help="bootstrap replications")
     report.add_argument("--notes", type=Path, help="markdown to append as the report's notes")
     args = parser.parse_args(argv)
 
@@ -102,7 +177,12 @@ def main(argv: list[str] | None = None) -> int:
         path = write_report(args.results, args.out, command, reps=args.reps, notes=notes)
         print(f"wrote {path}")
         return 0
-    cells = _cells(args)
+    try:
+        cells = _cells(args)
+        if args.command == "run":
+            _check_run(args)
+    except (ValueError, OSError) as exc:
+        parser.error(str(exc))
     if args.command == "status":
         state = status(cells, args.results)
         for key, names in state.items():
@@ -120,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted: finished cells are kept, running ones resume from their last checkpoint on the next run")
         return 130
-    return 0
+    return 1 if status(cells, args.results)["failed"] else 0
 
 
 if __name__ == "__main__":

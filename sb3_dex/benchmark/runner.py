@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from sb3_dex.benchmark.cells import Cell, Claim, is_done, load_result, result_path
+from sb3_dex.common.checks import check_choice, check_int
 from sb3_dex.fileio import atomic_write_json
 
 HEARTBEAT_S = 300.0
@@ -89,6 +90,7 @@ class Progress:
         self.total, self.done, self.jobs, self.stream = total, already_done, jobs, stream
         self.running = 0
         self.elsewhere = 0
+        self.failed = 0
         self.durations: list[float] = []
 
     def line(self) -> str:
@@ -121,7 +123,18 @@ def run_sweep(
     gym_packages: Sequence[str] = (),
     stream: TextIO = sys.stdout,
 ) -> list[dict[str, Any]]:
-    """Run every cell of ``cells`` that has no result yet; return the records of the cells run now."""
+    """Run every cell of ``cells`` that has no result yet; return the records of the cells run now.
+
+    :param cells: the sweep
+    :param results: the results folder (shared by every runner of the sweep)
+    :param jobs: parallel worker processes (at least 1)
+    :param backend: ``"local"`` processes or ``"ray"``
+    :param demo_cache: demo cache folder (default ``<results>/demos``)
+    :param gym_packages: modules the workers import (they register envs)
+    :param stream: where the progress lines go
+    """
+    check_int("jobs", jobs, minimum=1)
+    check_choice("backend", backend, ("local", "ray"))
     results.mkdir(parents=True, exist_ok=True)
     demo_cache = demo_cache or results / "demos"
     todo = [cell for cell in cells if not is_done(results, cell)]
@@ -132,8 +145,6 @@ def run_sweep(
     progress.say(f"starting {len(todo)} cells with {jobs} {backend} workers, results in {results}")
     if backend == "ray":
         return _run_ray(todo, results, jobs, demo_cache, gym_packages, progress)
-    if backend != "local":
-        raise ValueError(f"backend must be 'local' or 'ray', got {backend!r}")
 
     records: list[dict[str, Any]] = []
     running: dict[Future, tuple[Cell, Claim]] = {}
@@ -180,6 +191,7 @@ def run_sweep(
                         record = future.result()
                     except Exception as exc:  # a failed cell must not stop the sweep; it is retried on the next run
                         _write_failure(results, cell, exc)
+                        progress.failed += 1
                         progress.say(f"FAILED {cell.name}: {type(exc).__name__}: {exc}")
                     else:
                         records.append(record)
@@ -189,7 +201,12 @@ def run_sweep(
     finally:
         stop.set()
         _release_claims(running)
-    progress.say("sweep finished" if progress.done == progress.total else "runner stopped; run again to resume")
+    if progress.failed:
+        progress.say(
+            f"{progress.failed} cells failed (errors in {results / 'failures'}); fix the cause and run again to retry them"
+        )
+    else:
+        progress.say("sweep finished" if progress.done == progress.total else "runner stopped; run again to resume")
     return records
 
 

@@ -19,7 +19,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from sb3_dex.demos.dataset import DemoError, Demonstrations, Episode, space_description
+from sb3_dex.common.checks import check_int, check_seed
+from sb3_dex.demos.dataset import DemoError, DemoFileError, Demonstrations, Episode, space_description
 from sb3_dex.fileio import file_lock
 from sb3_dex.version import __version__
 
@@ -31,6 +32,10 @@ EXPERT_METHODS = ("expert_action", "get_oracle_action")
 
 class NoExpertError(DemoError):
     """The env exposes no scripted expert, so demonstrations cannot be collected automatically."""
+
+
+class CollectionError(DemoError):
+    """The scripted expert could not produce the episodes asked for (too few successes, or episodes without end)."""
 
 
 def find_expert(env: gym.Env) -> ExpertFn:
@@ -81,8 +86,10 @@ def collect_demonstrations(
     :param progress_bar: show a progress bar
     :return: the demonstrations, with metadata saying how they were produced
     """
-    if n_episodes < 1:
-        raise ValueError(f"n_episodes must be at least 1, got {n_episodes}")
+    check_int("n_episodes", n_episodes, minimum=1)
+    check_seed("seed", seed)
+    if max_attempts is not None:
+        check_int("max_attempts", max_attempts, minimum=1)
     owns_env = isinstance(env, str)
     env_obj = gym.make(env, **(env_kwargs or {})) if isinstance(env, str) else env
     try:
@@ -93,7 +100,7 @@ def collect_demonstrations(
         bar = _progress(n_episodes, f"demos {_env_name(env_obj)}", progress_bar)
         while len(episodes) < n_episodes:
             if attempts >= max_attempts:
-                raise DemoError(
+                raise CollectionError(
                     f"the scripted expert of {_env_name(env_obj)} succeeded in only {len(episodes)} of {attempts} "
                     f"episodes, fewer than the {n_episodes} asked for"
                 )
@@ -142,7 +149,7 @@ def _run_episode(env: gym.Env, expert: ExpertFn, seed: int, step_limit: int = 10
         if terminated or truncated:
             break
     else:
-        raise DemoError(f"{_env_name(env)} did not end an episode within {step_limit} steps: wrap it in a TimeLimit")
+        raise CollectionError(f"{_env_name(env)} did not end an episode within {step_limit} steps: wrap it in a TimeLimit")
     if isinstance(observations[0], dict):
         obs_arrays: Any = {key: np.stack([o[key] for o in observations]) for key in observations[0]}
     else:
@@ -193,7 +200,8 @@ def cached_demonstrations(
 
     Safe for concurrent processes: an inter-process lock makes sure one process collects while the others wait,
     and the file is written atomically, so a reader never sees a partial file. A cache file that fails to load
-    (e.g. from a crashed older version) is collected again.
+    (damaged, truncated, written by a crashed older version, or not a demo file at all) is collected again and
+    replaced, with a warning in the log.
 
     :param env_id: gymnasium id of the env
     :param n_episodes: number of episodes
@@ -210,8 +218,8 @@ def cached_demonstrations(
         if path.exists():
             try:
                 return Demonstrations.load(path), path, False
-            except DemoError as exc:
-                logger.warning("Ignoring unreadable demo cache %s (%s); collecting again.", path, exc)
+            except DemoFileError as exc:
+                logger.warning("The demo cache %s is damaged (%s); collecting the demonstrations again.", path, exc)
         source = env if env is not None else env_id
         demos = collect_demonstrations(source, n_episodes, seed=seed, env_kwargs=env_kwargs, progress_bar=progress_bar)
         demos.save(path)
