@@ -4,6 +4,7 @@ CLI: ``python -m sb3_dex.demos collect --env NeedlePick-v0 -n 100 -o demos.npz``
 """
 
 from sb3_dex.demos.collect import (
+    CollectionError,
     NoExpertError,
     cache_path,
     cached_demonstrations,
@@ -12,13 +13,32 @@ from sb3_dex.demos.collect import (
     find_expert,
     has_expert,
 )
-from sb3_dex.demos.dataset import DemoError, Demonstrations, Episode, as_demonstrations, space_description
+from sb3_dex.demos.dataset import (
+    DemoEnvMismatchError,
+    DemoError,
+    DemoFileAccessError,
+    DemoFileCorruptError,
+    DemoFileError,
+    DemoFormatError,
+    Demonstrations,
+    Episode,
+    UntrustedDemoFileError,
+    as_demonstrations,
+    space_description,
+)
 
 __all__ = [
+    "CollectionError",
+    "DemoEnvMismatchError",
     "DemoError",
+    "DemoFileAccessError",
+    "DemoFileCorruptError",
+    "DemoFileError",
+    "DemoFormatError",
     "Demonstrations",
     "Episode",
     "NoExpertError",
+    "UntrustedDemoFileError",
     "as_demonstrations",
     "cache_path",
     "cached_demonstrations",

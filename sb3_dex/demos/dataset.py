@@ -29,8 +29,10 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import warnings
 import zipfile
+import zlib
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -48,6 +50,31 @@ Observation = np.ndarray | dict[str, np.ndarray]
 
 class DemoError(ValueError):
     """Demonstrations that cannot be used: malformed, corrupt, empty, or made for another env."""
+
+
+class DemoFileError(DemoError):
+    """A demo file that cannot be read; the subclasses say what kind of damage (one type per kind)."""
+
+
+class DemoFileAccessError(DemoFileError):
+    """No file at the path, a folder instead of a file, or a file this process may not read."""
+
+
+class DemoFileCorruptError(DemoFileError):
+    """The archive itself is damaged (truncated, overwritten, flipped bytes): collect the demos again."""
+
+
+class DemoFormatError(DemoFileError):
+    """A readable archive whose content is not valid demonstrations: metadata, arrays, dtypes or values."""
+
+
+class UntrustedDemoFileError(DemoFileError):
+    """The file needs pickle (a SurRoL-style file) and was not marked as trusted."""
+
+
+class DemoEnvMismatchError(DemoError):
+    """Demonstrations recorded on another env than the one they are used with."""
+
 
 
 @dataclass
@@ -129,9 +156,16 @@ class Demonstrations(Sequence[Episode]):
 
     :param episodes: the episodes (Episode objects or Minari-style dicts)
     :param metadata: free-form JSON-serialisable record (``env_id``, ``produced_by``, space descriptions, ...)
+    :param any_env: allow them to be used with an env other than ``metadata["env_id"]`` (see :meth:`check_spaces`)
     """
 
-    def __init__(self, episodes: Iterable[Episode | Mapping[str, Any]], metadata: dict[str, Any] | None = None):
+    def __init__(
+        self,
+        episodes: Iterable[Episode | Mapping[str, Any]],
+        metadata: dict[str, Any] | None = None,
+        any_env: bool = False,
+    ):
+        self.any_env = any_env
         self.episodes = [ep if isinstance(ep, Episode) else Episode.from_mapping(ep) for ep in episodes]
         if not self.episodes:
             raise DemoError("no demonstration episodes were given")
@@ -150,7 +184,8 @@ class Demonstrations(Sequence[Episode]):
 
     def __getitem__(self, index):  # type: ignore[no-untyped-def,override]
         if isinstance(index, slice):
-            return Demonstrations(self.episodes[index], {**self.metadata, "n_episodes": len(self.episodes[index])})
+            metadata = {**self.metadata, "n_episodes": len(self.episodes[index])}
+            return Demonstrations(self.episodes[index], metadata, any_env=self.any_env)
         return self.episodes[index]
 
     @property
@@ -168,8 +203,23 @@ class Demonstrations(Sequence[Episode]):
         return int(self.episodes[0].actions.shape[1])
 
     # --------------------------------------------------------------------------------------------- checking
-    def check_spaces(self, observation_space: spaces.Space, action_space: spaces.Space, tolerance: float = 1e-5) -> None:
-        """Raise :class:`DemoError` naming the first difference between these demos and the env's spaces."""
+    def check_spaces(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        tolerance: float = 1e-5,
+        env_id: str | None = None,
+    ) -> None:
+        """Raise :class:`DemoError` naming the first difference between these demos and the env's spaces.
+
+        :param observation_space: the env's observation space
+        :param action_space: the env's action space
+        :param tolerance: how far actions may lie outside the action bounds
+        :param env_id: the env's gymnasium id: demos recorded on another task (``metadata["env_id"]``; the same task
+            in another namespace, e.g. ``SurRoL/NeedlePick-v0`` for ``NeedlePick-v0``, counts as the same) raise
+            :class:`DemoEnvMismatchError` unless :attr:`any_env` is set
+        """
+        self._check_env_id(env_id)
         first = self.episodes[0].observations
         if isinstance(observation_space, spaces.Dict):
             if not isinstance(first, dict):
@@ -199,12 +249,30 @@ class Demonstrations(Sequence[Episode]):
                     f"[{action_space.low}, {action_space.high}]"
                 )
         recorded = self.metadata.get("action_space")
-        if recorded is not None and "low" in recorded:
+        if isinstance(recorded, Mapping) and "low" in recorded:
+            for bound in ("low", "high"):
+                if np.shape(recorded.get(bound)) != action_space.shape:
+                    raise DemoError(
+                        f"the metadata's action_space.{bound} has shape {np.shape(recorded.get(bound))}, the env's "
+                        f"actions have shape {action_space.shape}: the metadata does not describe these demos"
+                    )
             if not (np.allclose(recorded["low"], action_space.low) and np.allclose(recorded["high"], action_space.high)):
+
                 raise DemoError(
                     f"action bounds differ: demos were recorded with [{recorded['low']}, {recorded['high']}], "
                     f"the env has [{action_space.low.tolist()}, {action_space.high.tolist()}]"
                 )
+
+    def _check_env_id(self, env_id: str | None) -> None:
+        recorded = self.metadata.get("env_id")
+        if self.any_env or env_id is None or not isinstance(recorded, str) or _task_name(recorded) == _task_name(env_id):
+            return
+        raise DemoEnvMismatchError(
+            f"these demonstrations were recorded on {recorded}, the env is {env_id}: use demos of {env_id} "
+            f"(python -m sb3_dex.demos collect --env {env_id} ...), or, if they are meant for it, load them with "
+            "Demonstrations.load(path, any_env=True) or record the new env id in the file: "
+            f"python -m sb3_dex.demos convert --env-id {env_id} IN.npz OUT.npz"
+        )
 
     # ----------------------------------------------------------------------------------------------- saving
     def save(self, path: str | os.PathLike[str]) -> None:
@@ -227,57 +295,60 @@ class Demonstrations(Sequence[Episode]):
 
     # ---------------------------------------------------------------------------------------------- loading
     @classmethod
-    def load(cls, path: str | os.PathLike[str], trusted: bool = False) -> Demonstrations:
+    def load(cls, path: str | os.PathLike[str], trusted: bool = False, any_env: bool = False) -> Demonstrations:
         """Read a demo file.
+
+        Every kind of damage has its own :class:`DemoFileError` subclass: :class:`DemoFileAccessError` (missing, a
+        folder, not readable), :class:`DemoFileCorruptError` (truncated or damaged archive),
+        :class:`DemoFormatError` (invalid metadata, arrays, dtypes or values), :class:`UntrustedDemoFileError`
+        (needs pickle).
 
         :param path: a file in the format above, or a SurRoL-style ``.npz`` (``obs``/``acs``/``info``)
         :param trusted: allow pickle, which SurRoL-style files need. Pickle can execute code hidden in the file:
             only set this for files whose origin you trust (and convert them once with :meth:`save`).
+        :param any_env: allow the demos to be used with an env other than the one recorded in the file (see
+            :meth:`check_spaces`)
         """
         path = os.fspath(path)
-        if not os.path.isfile(path):
-            raise DemoError(f"demo file not found: {path}")
-        try:
-            with np.load(path, allow_pickle=False) as npz:
-                keys = set(npz.files)
-                if "meta" in keys:
-                    return cls._from_npz(npz, path)
-                if {"obs", "acs"} <= keys:
-                    if not trusted:
-                        raise DemoError(
-                            f"{path} is a SurRoL-style demo file: its 'obs'/'info' entries are pickled objects, and "
-                            "unpickling can execute code hidden in the file. If you trust the file, load it with "
-                            "trusted=True (CLI: --trusted) and convert it once: "
-                            "python -m sb3_dex.demos convert --trusted IN.npz OUT.npz"
-                        )
-                else:
-                    raise DemoError(
-                        f"{path} is not a demo file: expected 'meta' (sb3_dex) or 'obs'/'acs' (SurRoL), found {sorted(keys)}"
-                    )
+        arrays, pickled = _read_npz(path, allow_pickle=False)
+        if "meta" in arrays or "meta" in pickled:
+            demos = _as_format_error(path, lambda: cls._from_npz(arrays, pickled, path))
+        elif {"obs", "acs"} <= set(arrays) | pickled:
+            if not trusted:
+                raise UntrustedDemoFileError(
+                    f"{path} is a SurRoL-style demo file: its 'obs'/'info' entries are pickled objects, and "
+                    "unpickling can execute code hidden in the file. If you trust the file, load it with "
+                    "trusted=True (CLI: --trusted) and convert it once: "
+                    "python -m sb3_dex.demos convert --trusted IN.npz OUT.npz"
+                )
             warnings.warn(
                 f"Loading {path} with pickle enabled (trusted=True): only do this for files you trust.", stacklevel=2
             )
-            with np.load(path, allow_pickle=True) as npz:
-                return cls._from_surrol(npz, path)
-        except DemoError:
-            raise
-        except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError, TypeError, IndexError) as exc:
-            raise DemoError(f"cannot read demo file {path}: it is truncated or corrupt ({type(exc).__name__}: {exc})") from exc
+            surrol, _ = _read_npz(path, allow_pickle=True)
+            demos = _as_format_error(path, lambda: cls._from_surrol(surrol, path))
+        else:
+            raise DemoFormatError(
+                f"{path} is not a demo file: expected 'meta' (sb3_dex) or 'obs'/'acs' (SurRoL), found "
+                f"{sorted(set(arrays) | pickled)}"
+            )
+        demos.any_env = any_env
+        return demos
 
     @classmethod
-    def _from_npz(cls, npz: Any, path: str) -> Demonstrations:
-        meta = json.loads(str(npz["meta"]))
-        if meta.get("format") != FORMAT_NAME:
-            raise DemoError(f"{path}: unknown format {meta.get('format')!r}")
-        if int(meta.get("version", -1)) > FORMAT_VERSION:
-            raise DemoError(f"{path}: format version {meta['version']} is newer than this sb3_dex supports ({FORMAT_VERSION})")
-        lengths = npz["episode_lengths"].astype(np.int64)
-        if lengths.ndim != 1 or len(lengths) == 0 or np.any(lengths <= 0):
-            raise DemoError(f"{path}: holds no episodes (episode_lengths={lengths.tolist()})")
+    def _from_npz(cls, npz: dict[str, np.ndarray], pickled: set[str], path: str) -> Demonstrations:
+        if pickled:
+            raise DemoFormatError(f"{path}: {sorted(pickled)} hold pickled objects, which this format never stores")
+        meta = _read_meta(npz["meta"], path)
+        lengths = npz["episode_lengths"]
+        if lengths.dtype.kind not in "iu" or lengths.ndim != 1 or len(lengths) == 0 or np.any(lengths <= 0):
+            raise DemoFormatError(f"{path}: holds no episodes (episode_lengths={lengths.tolist()})")
+        lengths = lengths.astype(np.int64)
         keys = meta.get("observation_keys")
         obs_arrays = {key: npz[_npz_obs_key(key)] for key in keys} if keys else {None: npz["obs"]}
         step_arrays = {name: npz[name] for name in ("actions", "rewards", "terminations", "truncations")}
-        successes = npz["successes"] if "successes" in npz.files else None
+        successes = npz.get("successes")
+        _check_dtypes(path, {**{_name(key): arr for key, arr in obs_arrays.items()}, **step_arrays, "successes": successes})
+
         n_steps, n_obs = int(lengths.sum()), int(lengths.sum() + len(lengths))
         for name, arr in step_arrays.items():
             if len(arr) != n_steps:
@@ -303,9 +374,9 @@ class Demonstrations(Sequence[Episode]):
         return cls(episodes, meta)
 
     @classmethod
-    def _from_surrol(cls, npz: Any, path: str) -> Demonstrations:
+    def _from_surrol(cls, npz: dict[str, np.ndarray], path: str) -> Demonstrations:
         obs, actions = npz["obs"], npz["acs"]
-        infos = npz["info"] if "info" in npz.files else None
+        infos = npz.get("info")
         if len(obs) == 0:
             raise DemoError(f"{path}: holds no episodes")
         episodes = []
@@ -323,7 +394,10 @@ class Demonstrations(Sequence[Episode]):
             truncations[-1] = True
             episodes.append(Episode(observations, actions[i], rewards, truncations=truncations, successes=successes))
         name = os.path.basename(path)
-        env_id = name[len("data_") :].split("_random_")[0] + "-v0" if name.startswith("data_") else None
+        # SurRoL names its files data_<env id>_random_<n>.npz; older ones leave out the version
+        task = name[len("data_") :].split("_random_")[0]
+        env_id = (task if re.search(r"-v\d+$", task) else f"{task}-v0") if name.startswith("data_") else None
+
         return cls(episodes, {"env_id": env_id, "produced_by": {"source": "SurRoL demo file", "file": name}})
 
     def describe(self) -> str:
@@ -403,6 +477,11 @@ def _npz_obs_key(key: str | None) -> str:
 
 
 def _per_step(values: Any, n_steps: int, name: str, dtype: Any, default: Any = None) -> np.ndarray:
+    raw = np.asarray(values).reshape(-1)
+    # casting to bool would turn NaN (or any other number) into a silent True
+    if dtype is bool and raw.dtype.kind != "b" and not np.all(np.isin(raw, (0, 1))):
+        bad = raw[~np.isin(raw, (0, 1))][0]
+        raise DemoError(f"{name} must be flags (True/False or 0/1), got {bad!r}")
     arr = np.asarray(values, dtype=dtype).reshape(-1)
     if arr.size == 0 and default is not None:
         return np.full(n_steps, default, dtype=dtype)
@@ -439,12 +518,128 @@ def _check_finite(ep: Episode, index: int) -> None:
         if np.issubdtype(arr.dtype, np.floating) and not np.all(np.isfinite(arr)):
             t = int(np.argwhere(~np.isfinite(arr))[0, 0])
             raise DemoError(f"episode {index}: {_name(key)} at step {t} holds NaN or infinity")
-    for name, arr in (("actions", ep.actions), ("rewards", ep.rewards)):
+    per_step = [("actions", ep.actions), ("rewards", ep.rewards)]
+    if ep.successes is not None:
+        per_step.append(("successes", ep.successes))
+    for name, arr in per_step:
         if not np.all(np.isfinite(arr)):
+
             t = int(np.argwhere(~np.isfinite(arr))[0, 0])
             raise DemoError(f"episode {index}: {name} at step {t} hold NaN or infinity")
 
 
+def _task_name(env_id: str) -> str:
+    """The id without its namespace: ``SurRoL/NeedlePick-v0`` and ``NeedlePick-v0`` are one task."""
+    return env_id.rpartition("/")[2]
+
+
+def _read_npz(path: str, allow_pickle: bool) -> tuple[dict[str, np.ndarray], set[str]]:
+    """Every array of an ``.npz`` file, read now (NumPy reads lazily, so damage would surface later, anywhere), and
+    the names of the entries that need pickle when ``allow_pickle`` is False."""
+    if os.path.isdir(path):
+        raise DemoFileAccessError(f"{path} is a folder, not a demo file: pass the .npz file inside it")
+    if not os.path.exists(path):
+        raise DemoFileAccessError(f"demo file not found: {path}")
+    try:
+        with open(path, "rb"):
+            pass
+    except OSError as exc:
+        raise DemoFileAccessError(
+            f"cannot open demo file {path} ({exc.strerror or exc}): check its permissions and that it is a regular file"
+        ) from exc
+    arrays: dict[str, np.ndarray] = {}
+    pickled: set[str] = set()
+    try:
+        with np.load(path, allow_pickle=allow_pickle) as npz:
+            if not isinstance(npz, np.lib.npyio.NpzFile):
+                raise DemoFormatError(f"{path} holds a single array, not a demo archive (.npz of named arrays)")
+            for key in npz.files:
+                try:
+                    arrays[key] = npz[key]
+                except ValueError as exc:
+                    if "allow_pickle" not in str(exc):
+                        raise
+                    pickled.add(key)
+    except DemoFileError:
+        raise
+    except AttributeError as exc:
+        # np.load returns a bare array (no context manager) for an .npy file
+        raise DemoFormatError(f"{path} holds a single array, not a demo archive (.npz of named arrays)") from exc
+    except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, KeyError, TypeError, IndexError) as exc:
+        raise DemoFileCorruptError(
+            f"cannot read demo file {path}: it is truncated or corrupt ({type(exc).__name__}: {exc}); collect the "
+            "demos again (python -m sb3_dex.demos collect ...) or restore the file from a copy"
+        ) from exc
+    return arrays, pickled
+
+
+def _as_format_error(path: str, build: Any) -> Any:
+    """``build()``, with any complaint about the file's content raised as :class:`DemoFormatError`."""
+    try:
+        return build()
+    except DemoFileError:
+        raise
+    except (DemoError, KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
+        detail = f"missing array {exc}" if isinstance(exc, KeyError) else str(exc).removeprefix(f"{path}: ")
+        raise DemoFormatError(
+            f"{path} does not hold valid demonstrations: {detail}. Collect them again (python -m sb3_dex.demos "
+            "collect ...) or convert the original file (python -m sb3_dex.demos convert)"
+        ) from exc
+
+
+def _read_meta(array: np.ndarray, path: str) -> dict[str, Any]:
+    """The ``meta`` record, checked to be what :meth:`Demonstrations.save` writes."""
+    if array.ndim != 0 or array.dtype.kind != "U":
+        raise DemoFormatError(f"{path}: 'meta' must be a JSON string, got a {array.dtype} array of shape {array.shape}")
+    try:
+        meta = json.loads(str(array))
+    except ValueError as exc:
+        raise DemoFormatError(f"{path}: 'meta' is not valid JSON ({exc})") from exc
+    if not isinstance(meta, dict):
+        raise DemoFormatError(f"{path}: 'meta' must be a JSON object, got {type(meta).__name__} {meta!r:.80}")
+    if meta.get("format") != FORMAT_NAME:
+        raise DemoFormatError(f"{path}: unknown format {meta.get('format')!r}")
+    version = meta.get("version")
+    if isinstance(version, bool) or not isinstance(version, int):
+        raise DemoFormatError(f"{path}: 'version' must be an integer, got {version!r}")
+    if version > FORMAT_VERSION:
+        raise DemoFormatError(f"{path}: format version {version} is newer than this sb3_dex supports ({FORMAT_VERSION})")
+    keys = meta.get("observation_keys")
+    if keys is not None and not (isinstance(keys, list) and keys and all(isinstance(key, str) for key in keys)):
+        raise DemoFormatError(f"{path}: 'observation_keys' must be null or a list of names, got {keys!r:.80}")
+    env_id = meta.get("env_id")
+    if env_id is not None and not isinstance(env_id, str):
+        raise DemoFormatError(f"{path}: 'env_id' must be a string or null, got {env_id!r:.80}")
+    action_space = meta.get("action_space")
+    if action_space is not None and not isinstance(action_space, dict):
+        raise DemoFormatError(f"{path}: 'action_space' must be a JSON object, got {action_space!r:.80}")
+    for bound in ("low", "high"):
+        values = (action_space or {}).get(bound)
+        if values is not None and not _finite_numbers(values):
+            raise DemoFormatError(f"{path}: action_space.{bound} must be a list of finite numbers, got {values!r:.80}")
+    return meta
+
+
+def _finite_numbers(values: Any) -> bool:
+    try:
+        array = np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError):
+        return False
+    return array.ndim == 1 and bool(np.all(np.isfinite(array)))
+
+
+def _check_dtypes(path: str, arrays: Mapping[str, np.ndarray | None]) -> None:
+    """Numbers where numbers belong, and 0/1 flags (what :meth:`Demonstrations.save` writes)."""
+    for name, arr in arrays.items():
+        if arr is None:
+            continue
+        if arr.dtype.kind not in "biuf":
+            raise DemoFormatError(f"{path}: {name} must hold numbers, got dtype {arr.dtype}")
+        if name in ("terminations", "truncations") and arr.dtype.kind != "b":
+            raise DemoFormatError(f"{path}: '{name}' must be a bool array, got dtype {arr.dtype}")
+
+
 def _check_shape(what: str, expected: tuple[int, ...] | None, got: tuple[int, ...]) -> None:
+
     if tuple(expected or ()) != tuple(got):
         raise DemoError(f"{what} shape differs: env expects {tuple(expected or ())}, demos have {tuple(got)}")
