@@ -30,6 +30,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import struct
 import warnings
 import zipfile
 import zlib
@@ -348,7 +349,13 @@ class Demonstrations(Sequence[Episode]):
         step_arrays = {name: npz[name] for name in ("actions", "rewards", "terminations", "truncations")}
         successes = npz.get("successes")
         _check_dtypes(path, {**{_name(key): arr for key, arr in obs_arrays.items()}, **step_arrays, "successes": successes})
-
+        recorded = meta.get("action_space") or {}
+        for bound in ("low", "high"):
+            if bound in recorded and np.shape(recorded[bound]) != step_arrays["actions"].shape[1:]:
+                raise DemoFormatError(
+                    f"{path}: action_space.{bound} in the metadata has {len(recorded[bound])} entries, the actions have "
+                    f"shape {step_arrays['actions'].shape[1:]}"
+                )
         n_steps, n_obs = int(lengths.sum()), int(lengths.sum() + len(lengths))
         for name, arr in step_arrays.items():
             if len(arr) != n_steps:
@@ -550,9 +557,10 @@ def _read_npz(path: str, allow_pickle: bool) -> tuple[dict[str, np.ndarray], set
     arrays: dict[str, np.ndarray] = {}
     pickled: set[str] = set()
     try:
-        with np.load(path, allow_pickle=allow_pickle) as npz:
-            if not isinstance(npz, np.lib.npyio.NpzFile):
-                raise DemoFormatError(f"{path} holds a single array, not a demo archive (.npz of named arrays)")
+        loaded = np.load(path, allow_pickle=allow_pickle)
+        if not isinstance(loaded, np.lib.npyio.NpzFile):
+            raise DemoFormatError(f"{path} holds a single array, not a demo archive (.npz of named arrays)")
+        with loaded as npz:
             for key in npz.files:
                 try:
                     arrays[key] = npz[key]
@@ -562,10 +570,21 @@ def _read_npz(path: str, allow_pickle: bool) -> tuple[dict[str, np.ndarray], set
                     pickled.add(key)
     except DemoFileError:
         raise
-    except AttributeError as exc:
-        # np.load returns a bare array (no context manager) for an .npy file
-        raise DemoFormatError(f"{path} holds a single array, not a demo archive (.npz of named arrays)") from exc
-    except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, KeyError, TypeError, IndexError) as exc:
+    except (
+        zipfile.BadZipFile,
+        zlib.error,
+        struct.error,
+        EOFError,
+        OSError,
+        ValueError,
+        KeyError,
+        TypeError,
+        IndexError,
+        OverflowError,
+        # zipfile's answers to damaged flags: "compression method not supported", "file is encrypted"
+        NotImplementedError,
+        RuntimeError,
+    ) as exc:
         raise DemoFileCorruptError(
             f"cannot read demo file {path}: it is truncated or corrupt ({type(exc).__name__}: {exc}); collect the "
             "demos again (python -m sb3_dex.demos collect ...) or restore the file from a copy"
@@ -574,11 +593,10 @@ def _read_npz(path: str, allow_pickle: bool) -> tuple[dict[str, np.ndarray], set
 
 
 def _as_format_error(path: str, build: Any) -> Any:
-    """``build()``, with any complaint about the file's content raised as :class:`DemoFormatError`."""
+    """``build()``, with any complaint about the file's content raised as :class:`DemoFormatError` that says what to
+    do about it."""
     try:
         return build()
-    except DemoFileError:
-        raise
     except (DemoError, KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
         detail = f"missing array {exc}" if isinstance(exc, KeyError) else str(exc).removeprefix(f"{path}: ")
         raise DemoFormatError(
