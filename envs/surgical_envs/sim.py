@@ -19,8 +19,9 @@ TIME_STEP = 1.0 / 240.0
 class Simulation:
     """A PyBullet world with its own client id.
 
-    Calls go through :meth:`call` or the bound helpers below, which pass ``physicsClientId`` explicitly: cheaper than
-    ``pybullet_utils.bullet_client``, which builds a ``functools.partial`` on every attribute access.
+    The one way the package talks to a world: :meth:`call` or the helpers below, which pass ``physicsClientId``
+    explicitly (cheaper than ``pybullet_utils.bullet_client``, which builds a ``functools.partial`` on every attribute
+    access). PyBullet's client-free math (quaternions, Euler angles, transforms, camera matrices) is called directly.
 
     :param gui: open a GUI window (``render_mode="human"``) instead of a headless DIRECT server
     """
@@ -31,15 +32,14 @@ class Simulation:
             where = " with a GUI (is a display available?)" if gui else ""
             raise RuntimeError("PyBullet could not start a physics server" + where)
         self.gui = gui
-        self._kw = {"physicsClientId": self.client}
-        pb.setTimeStep(TIME_STEP, **self._kw)
+        self.call(pb.setTimeStep, TIME_STEP)
         self._substeps = 1
         # sort Bullet's contact pairs: the solver then sees contacts in the same order whatever happened in earlier
         # episodes, so a reused world replays a seed exactly like a fresh one
-        pb.setPhysicsEngineParameter(deterministicOverlappingPairs=1, **self._kw)
-        pb.setGravity(0, 0, -9.81, **self._kw)
+        self.call(pb.setPhysicsEngineParameter, deterministicOverlappingPairs=1)
+        self.call(pb.setGravity, 0, 0, -9.81)
         if gui:
-            pb.configureDebugVisualizer(pb.COV_ENABLE_GUI, 0, **self._kw)
+            self.call(pb.configureDebugVisualizer, pb.COV_ENABLE_GUI, 0)
 
     @property
     def connected(self) -> bool:

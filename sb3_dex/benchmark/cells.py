@@ -18,6 +18,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from surgical_envs import DOMAINS, TASKS, task_ids
+
 #: evaluation protocol of the paper: every 10k env steps, 20 deterministic episodes, success at the last step
 EVAL_EVERY = 10_000
 EVAL_EPISODES = 20
@@ -90,11 +92,11 @@ def make_cells(
 
 
 # ------------------------------------------------------------------------------------------------ the sweeps
-PSM = ["NeedleReach-v0", "GauzeRetrieve-v0", "NeedlePick-v0", "PegTransfer-v0"]
-BIPSM = ["NeedleRegrasp-v0", "BiPegTransfer-v0"]
-ECM = ["ECMReach-v0", "MisOrient-v0", "StaticTrack-v0", "ActiveTrack-v0"]
+PSM = task_ids("psm")
+BIPSM = task_ids("bipsm")
+ECM = task_ids("ecm")
 TASK_GROUPS = {"psm": PSM, "bipsm": BIPSM, "ecm": ECM, "all": ECM + PSM + BIPSM}
-DOMAIN_OF = {**{t: "ECM" for t in ECM}, **{t: "PSM" for t in PSM}, **{t: "Bi-PSM" for t in BIPSM}}
+DOMAIN_OF = {env_id: DOMAINS[info.domain] for env_id, info in TASKS.items()}
 
 CORE = ["dex", "ddpgbc", "td3"]
 OTHERS = ["ddpg", "sac", "bc", "vinn", "col", "sqil", "awac", "amp", "dex_ac", "dex_ra", "dex_bc"]

@@ -274,7 +274,7 @@ class SurRoLEnv(gym.Env):
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         # the project's action check (malformed actions fail here, not inside SurRoL and PyBullet); imported here so
         # that importing sb3_dex does not load the task suite
-        from surgical_envs.base import check_action
+        from surgical_envs import check_action
 
         self._check_open()
         checked = check_action(action, self.action_space, env_id(self.task_name))

@@ -43,14 +43,14 @@ class Endoscope:
         self.sim = sim
         self.arm = arm
         self.hideable = hideable
-        self.projection = sim.call(pb.computeProjectionMatrixFOV, FOV, WIDTH / HEIGHT, NEAR, FAR)
+        self.projection = pb.computeProjectionMatrixFOV(FOV, WIDTH / HEIGHT, NEAR, FAR)
         self._projection = np.array(self.projection).reshape(4, 4).T
 
     def view(self, joints: np.ndarray) -> tuple[float, ...]:
         """View matrix (PyBullet's column-major 16-tuple) for the arm at ``joints``."""
         frame = self.arm.end_frame(joints)
         eye, axis, up = frame[:3, 3], frame[:3, 2], frame[:3, 0]
-        return self.sim.call(pb.computeViewMatrix, eye.tolist(), (eye + TIP_DISTANCE * axis).tolist(), up.tolist())
+        return pb.computeViewMatrix(eye.tolist(), (eye + TIP_DISTANCE * axis).tolist(), up.tolist())
 
     def project(self, view: tuple[float, ...], point: np.ndarray) -> np.ndarray:
         """Normalised image coordinates (x right, y down; the image spans [-1, 1]) of a world point, via NDC.

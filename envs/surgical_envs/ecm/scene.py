@@ -1,4 +1,4 @@
-"""Scene pieces of the ECM tasks: ground, coloured cubes with rejection sampling, goal marker, moving-target trajectory."""
+"""Scene pieces of the ECM tasks: ground, coloured cubes with rejection sampling, moving-target trajectory."""
 
 from __future__ import annotations
 
@@ -89,12 +89,6 @@ def make_ground(sim: Simulation, hideable: Hideable) -> int:
     return ground
 
 
-def make_marker(sim: Simulation, radius: float, colour: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.5)) -> int:
-    """A visual-only sphere (goal marker): no collision, no mass."""
-    visual = sim.call(pb.createVisualShape, pb.GEOM_SPHERE, radius=radius, rgbaColor=list(colour))
-    return sim.call(pb.createMultiBody, 0.0, -1, visual, [0.0, 0.0, -1.0])
-
-
 def cube_colour(index: int) -> tuple[float, float, float, float]:
     """RGBA colour of cube ``index``: 0 is the red target, distractors take the next nine colours twice each."""
     rgb = CUBE_COLOURS[0] if index == 0 else CUBE_COLOURS[1 + (index - 1) % (len(CUBE_COLOURS) - 1)]
@@ -150,7 +144,7 @@ class Cubes:
 
     def place(self, body: int, position: np.ndarray, yaw: float) -> None:
         """Put a cube at rest at ``position`` with heading ``yaw``."""
-        orientation = self.sim.call(pb.getQuaternionFromEuler, [0.0, 0.0, yaw])
+        orientation = pb.getQuaternionFromEuler([0.0, 0.0, yaw])
         self.sim.call(pb.resetBasePositionAndOrientation, body, list(position), orientation)
         self.sim.call(pb.resetBaseVelocity, body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
         if body in self.sleepers:

@@ -283,7 +283,6 @@ class RigidObject:
         self._frames = [
             ((np.asarray(pos) * scale - self.com).tolist(), pb.getQuaternionFromEuler((0.0, 0.0, yaw))) for pos, yaw in frames
         ]
-        self._kw = {"physicsClientId": sim.client}
 
     def place(self, position: np.ndarray, orientation: Quat) -> None:
         """Put the object frame (not the COM) at a world pose, at rest and awake."""
@@ -292,9 +291,9 @@ class RigidObject:
 
     def set_com_pose(self, position: tuple[float, ...] | list[float], orientation: tuple[float, ...]) -> None:
         """Put the centre of mass at a world pose, at rest and awake."""
-        pb.resetBasePositionAndOrientation(self.body, list(position), list(orientation), **self._kw)
-        pb.resetBaseVelocity(self.body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], **self._kw)
-        pb.changeDynamics(self.body, -1, activationState=pb.ACTIVATION_STATE_WAKE_UP, **self._kw)
+        self.sim.call(pb.resetBasePositionAndOrientation, self.body, list(position), list(orientation))
+        self.sim.call(pb.resetBaseVelocity, self.body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+        self.sim.call(pb.changeDynamics, self.body, -1, activationState=pb.ACTIVATION_STATE_WAKE_UP)
 
     def sleep(self) -> None:
         """Deactivate the object (Bullet sleeping): it costs nothing until an awake body touches it.
@@ -302,35 +301,44 @@ class RigidObject:
         Called once the object has settled at reset; Bullet would put it to sleep by itself after two seconds at
         rest, and wakes it up on contact with an awake body (a finger, a carried object) or a constraint.
         """
-        pb.changeDynamics(self.body, -1, activationState=pb.ACTIVATION_STATE_SLEEP, **self._kw)
+        self.sim.call(pb.changeDynamics, self.body, -1, activationState=pb.ACTIVATION_STATE_SLEEP)
 
     def com_pose(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
         """World position of the centre of mass (PyBullet's base position) and the orientation."""
-        return pb.getBasePositionAndOrientation(self.body, **self._kw)
+        return self.sim.call(pb.getBasePositionAndOrientation, self.body)
 
     def frame_pose(self, index: int) -> tuple[tuple[float, ...], tuple[float, ...]]:
         """World pose of waypoint frame ``index``."""
-        pos, orn = pb.getBasePositionAndOrientation(self.body, **self._kw)
+        pos, orn = self.sim.call(pb.getBasePositionAndOrientation, self.body)
         offset, rot = self._frames[index]
         return pb.multiplyTransforms(pos, orn, offset, rot)
 
     def set_color(self, rgba: tuple[float, float, float, float]) -> None:
         """Recolour the object (PegTransfer marks its target block)."""
-        pb.changeVisualShape(self.body, -1, rgbaColor=list(rgba), **self._kw)
+        self.sim.call(pb.changeVisualShape, self.body, -1, rgbaColor=list(rgba))
 
 
 class Marker:
     """A visual-only sphere (the goal marker): no collision, no mass, no cost in the physics.
 
     :param sim: the world
-    :param radius: scaled world units
+    :param radius: world units of the task
     :param rgba: colour
+    :param position: where it waits until the first :meth:`place`
     """
 
-    def __init__(self, sim: Simulation, radius: float, rgba: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.5)):
+    def __init__(
+        self,
+        sim: Simulation,
+        radius: float,
+        rgba: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.5),
+        position: Vec3 = (0.0, 0.0, 0.0),
+    ):
         self.sim = sim
         vis = sim.call(pb.createVisualShape, pb.GEOM_SPHERE, radius=radius, rgbaColor=list(rgba))
-        self.body = sim.call(pb.createMultiBody, baseMass=0.0, baseVisualShapeIndex=vis, useMaximalCoordinates=True)
+        self.body = sim.call(
+            pb.createMultiBody, baseMass=0.0, baseVisualShapeIndex=vis, basePosition=list(position), useMaximalCoordinates=True
+        )
 
     def place(self, position: np.ndarray) -> None:
         """Move the marker."""

@@ -1,9 +1,25 @@
-"""The dVRK Patient Side Manipulator: kinematics, the arm, grasping, the scripted expert and the task base."""
+"""The dVRK Patient Side Manipulator: kinematics, the arm, grasping, the robot, the task base, the env and the expert."""
 
 from surgical_envs.psm.arm import Psm
-from surgical_envs.psm.env import PSM1, ArmSetup, PsmEnv
+from surgical_envs.psm.env import SCALING, PsmEnv
 from surgical_envs.psm.expert import ArmTarget, ExpertGains, WaypointExpert
 from surgical_envs.psm.grasp import Grasp
-from surgical_envs.psm.tray_task import TrayTask
+from surgical_envs.psm.robot import PSM1, ArmSetup, PitchMode, PsmRobot, YawMode
+from surgical_envs.psm.task import PsmTask, TrayScene
 
-__all__ = ["PSM1", "ArmSetup", "ArmTarget", "ExpertGains", "Grasp", "Psm", "PsmEnv", "TrayTask", "WaypointExpert"]
+__all__ = [
+    "PSM1",
+    "SCALING",
+    "ArmSetup",
+    "ArmTarget",
+    "ExpertGains",
+    "Grasp",
+    "PitchMode",
+    "Psm",
+    "PsmEnv",
+    "PsmRobot",
+    "PsmTask",
+    "TrayScene",
+    "WaypointExpert",
+    "YawMode",
+]

@@ -65,12 +65,11 @@ class Psm:
         self.base_pos = np.asarray(position, dtype=float) * scale
         self.rcm = self.base_pos + self.base_rot @ (np.asarray(kinematics.RCM_OFFSET) * scale)
         self.tip_offset = kinematics.YAW_TO_TIP * scale
-        self._kw = {"physicsClientId": sim.client}
         self.body = self._build()
         for link in range(-1, 8):
-            pb.changeDynamics(self.body, link, activationState=pb.ACTIVATION_STATE_DISABLE_SLEEPING, **self._kw)
+            self.sim.call(pb.changeDynamics, self.body, link, activationState=pb.ACTIVATION_STATE_DISABLE_SLEEPING)
         for link in self.FINGERS:
-            pb.changeDynamics(self.body, link, lateralFriction=1.0, spinningFriction=0.0, rollingFriction=0.0, **self._kw)
+            self.sim.call(pb.changeDynamics, self.body, link, lateralFriction=1.0, spinningFriction=0.0, rollingFriction=0.0)
         self.eef_pos = np.zeros(3)
         self.eef_orn: tuple[float, ...] = (0.0, 0.0, 0.0, 1.0)
         self.eef_rot = np.eye(3)
@@ -173,7 +172,7 @@ class Psm:
         contact only adds a solver fight that costs several normal steps and throws the fingers about.
         """
         for link in self.COLLIDING_LINKS:
-            pb.setCollisionFilterPair(self.body, body, link, -1, 0, **self._kw)
+            self.sim.call(pb.setCollisionFilterPair, self.body, body, link, -1, 0)
 
     # ----------------------------------------------------------------------------------------------- kinematics
     def ik(self, position: np.ndarray, rotation: np.ndarray) -> np.ndarray | None:
@@ -197,11 +196,16 @@ class Psm:
         """Teleport the arm to joint values ``q`` and jaw opening ``jaw`` (rad), at rest, and hold it there."""
         targets = self._targets(q)
         for joint, value in zip(self.ARM_JOINTS, targets, strict=True):
-            pb.resetJointState(self.body, joint, value, 0.0, **self._kw)
-        pb.resetJointState(self.body, self.FINGERS[0], -0.5 * jaw, 0.0, **self._kw)
-        pb.resetJointState(self.body, self.FINGERS[1], 0.5 * jaw, 0.0, **self._kw)
-        pb.setJointMotorControlArray(
-            self.body, self.ARM_JOINTS, pb.POSITION_CONTROL, targetPositions=targets, targetVelocities=[0.0] * 6, **self._kw
+            self.sim.call(pb.resetJointState, self.body, joint, value, 0.0)
+        self.sim.call(pb.resetJointState, self.body, self.FINGERS[0], -0.5 * jaw, 0.0)
+        self.sim.call(pb.resetJointState, self.body, self.FINGERS[1], 0.5 * jaw, 0.0)
+        self.sim.call(
+            pb.setJointMotorControlArray,
+            self.body,
+            self.ARM_JOINTS,
+            pb.POSITION_CONTROL,
+            targetPositions=targets,
+            targetVelocities=[0.0] * 6,
         )
         self._jaw_target = None
         self.set_jaw(jaw)
@@ -209,8 +213,8 @@ class Psm:
     def reset_base(self) -> None:
         """Put the fixed base back at its pose, at rest: a non-finite state that reaches the arm through a weld makes
         even a fixed base's pose non-finite, and joint resets alone do not clear it."""
-        pb.resetBasePositionAndOrientation(self.body, self.base_pos.tolist(), _quat(self.base_rot), **self._kw)
-        pb.resetBaseVelocity(self.body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], **self._kw)
+        self.sim.call(pb.resetBasePositionAndOrientation, self.body, self.base_pos.tolist(), _quat(self.base_rot))
+        self.sim.call(pb.resetBaseVelocity, self.body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
 
     def move(self, position: np.ndarray, rotation: np.ndarray) -> bool:
         """Command the EEF to a world pose through the analytic IK.
@@ -223,8 +227,12 @@ class Psm:
         q = self.ik(position, rotation)
         if q is None:
             return False
-        pb.setJointMotorControlArray(
-            self.body, self.ARM_JOINTS, pb.POSITION_CONTROL, targetPositions=self._targets(q), **self._kw
+        self.sim.call(
+            pb.setJointMotorControlArray,
+            self.body,
+            self.ARM_JOINTS,
+            pb.POSITION_CONTROL,
+            targetPositions=self._targets(q),
         )
         return True
 
@@ -233,23 +241,23 @@ class Psm:
         if angle == self._jaw_target:
             return
         self._jaw_target = angle
-        pb.setJointMotorControlArray(
+        self.sim.call(
+            pb.setJointMotorControlArray,
             self.body,
             self.FINGERS,
             pb.POSITION_CONTROL,
             targetPositions=[-0.5 * angle, 0.5 * angle],
             forces=[JAW_FORCE, JAW_FORCE],
-            **self._kw,
         )
 
     # --------------------------------------------------------------------------------------------------- state
     def read(self) -> None:
         """Refresh the cached EEF pose and jaw angle from the simulation."""
-        state = pb.getLinkState(self.body, self.EEF_LINK, computeForwardKinematics=True, **self._kw)
+        state = self.sim.call(pb.getLinkState, self.body, self.EEF_LINK, computeForwardKinematics=True)
         self.eef_pos = np.array(state[4])
         self.eef_orn = state[5]
         self.eef_rot = np.array(pb.getMatrixFromQuaternion(state[5])).reshape(3, 3)
-        fingers = pb.getJointStates(self.body, self.FINGERS, **self._kw)
+        fingers = self.sim.call(pb.getJointStates, self.body, self.FINGERS)
         self.jaw = fingers[1][0] - fingers[0][0]
 
     def euler(self) -> tuple[float, float, float]:

@@ -41,7 +41,12 @@ class Grasp:
         self.holder = -1
         #: PyBullet constraint id of the weld, or None
         self.weld: int | None = None
-        self._kw = {"physicsClientId": sim.client}
+
+    def retarget(self, body: int) -> None:
+        """Make another object the graspable one (PegTransfer picks its target block at reset); nobody may hold."""
+        if self.holder >= 0:
+            raise RuntimeError("the grasp can only change its object while nobody holds")
+        self.body = body
 
     def reset(self) -> None:
         """Nobody holds, no weld."""
@@ -52,7 +57,7 @@ class Grasp:
         """Whether each finger of an arm touches the object (contacts of the last physics step)."""
         arm = self.arms[arm_index]
         return tuple(  # type: ignore[return-value]
-            len(pb.getContactPoints(arm.body, self.body, linkIndexA=link, **self._kw)) > 0 for link in arm.FINGERS
+            len(self.sim.call(pb.getContactPoints, arm.body, self.body, linkIndexA=link)) > 0 for link in arm.FINGERS
         )
 
     def try_activate(self, arm_index: int) -> None:
@@ -90,11 +95,12 @@ class Grasp:
 
     def _attach(self, arm_index: int) -> None:
         arm = self.arms[arm_index]
-        eef_pos, eef_orn = pb.getLinkState(arm.body, arm.EEF_LINK, computeForwardKinematics=True, **self._kw)[4:6]
-        obj_pos, obj_orn = pb.getBasePositionAndOrientation(self.body, **self._kw)
+        eef_pos, eef_orn = self.sim.call(pb.getLinkState, arm.body, arm.EEF_LINK, computeForwardKinematics=True)[4:6]
+        obj_pos, obj_orn = self.sim.call(pb.getBasePositionAndOrientation, self.body)
         inv_pos, inv_orn = pb.invertTransform(eef_pos, eef_orn)
         rel_pos, rel_orn = pb.multiplyTransforms(inv_pos, inv_orn, obj_pos, obj_orn)
-        self.weld = pb.createConstraint(
+        self.weld = self.sim.call(
+            pb.createConstraint,
             arm.body,
             arm.EEF_LINK,
             self.body,
@@ -105,11 +111,10 @@ class Grasp:
             childFramePosition=[0.0, 0.0, 0.0],
             parentFrameOrientation=rel_orn,
             childFrameOrientation=[0.0, 0.0, 0.0, 1.0],
-            **self._kw,
         )
-        pb.changeConstraint(self.weld, maxForce=WELD_FORCE, **self._kw)
+        self.sim.call(pb.changeConstraint, self.weld, maxForce=WELD_FORCE)
 
     def _drop_weld(self) -> None:
         if self.weld is not None:
-            pb.removeConstraint(self.weld, **self._kw)
+            self.sim.call(pb.removeConstraint, self.weld)
             self.weld = None

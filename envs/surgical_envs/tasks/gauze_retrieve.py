@@ -2,55 +2,60 @@
 
 from __future__ import annotations
 
-from typing import ClassVar
-
 import numpy as np
 
 from surgical_envs.objects import Gauze
+from surgical_envs.psm.env import SCALING, PsmEnv
 from surgical_envs.psm.expert import ArmTarget, ExpertGains, WaypointExpert
-from surgical_envs.psm.tray_task import TrayTask
+from surgical_envs.psm.robot import PsmRobot
+from surgical_envs.psm.task import PsmTask, TrayScene
+from surgical_envs.sim import Simulation
 
 
-class GauzeRetrieve(TrayTask):
-    """GauzeRetrieve-v0 (SurRoL): no rotation, gripper active; the observed waypoint is the gauze's own pose.
+class GauzeRetrieveTask(PsmTask):
+    """The observed waypoint is the gauze's own pose; achieved goal: its centre of mass.
 
-    Scene: table, tray without pad, gauze dropped with identity orientation. Goal: (2.75 + 0.1 N(0,1), 0.1 N(0,1),
-    3.626) scaled. The weld forms once the gauze is 2.5 mm (real) above its settled height. Expert: above (+14.5 mm),
-    down (+9.5 mm), close, lift (+14.5 mm), tip to the goal (gain 0.6).
+    Scene: tray without pad, gauze dropped with identity orientation. Goal: (2.75 + 0.1 N(0,1), 0.1 N(0,1), 3.626)
+    scaled. The weld forms once the gauze is 2.5 mm (real) above its settled height. Expert: above (+14.5 mm), down
+    (+9.5 mm), close, lift (+14.5 mm), tip to the goal (gain 0.6).
 
-    :param render_mode: ``None``, ``"rgb_array"`` or ``"human"``
+    :param sim: the world
+    :param robot: the arm
     """
 
-    lock_rotation: ClassVar[bool] = True
-    obs_frames: ClassVar[tuple[int, ...]] = (-1,)
-    start_height: ClassVar[str] = "mid"
-    tray_position: ClassVar[tuple[float, float, float]] = (0.55, 0.0, 0.6781)
-    tray_pad: ClassVar[bool] = False
+    #: tray frame position (unscaled metres)
+    TRAY_POSITION = (0.55, 0.0, 0.6781)
 
-    def _make_item(self) -> Gauze:
-        self.gauze = Gauze(self.sim, self.scaling)
-        return self.gauze
+    def __init__(self, sim: Simulation, robot: PsmRobot):
+        super().__init__(sim, robot, obs_frames=(-1,))
+        self.scene = TrayScene(sim, self.scaling, self.TRAY_POSITION, pad=False)
+        self.fixtures.append(self.scene.tray.body)
+        self.gauze = Gauze(sim, self.scaling)
+        self.objects.append(self.gauze)
+        self.obj = self.gauze
+        self.expert = WaypointExpert(
+            self.scaling, ExpertGains(gain=0.6, position_tolerance=1e-4), np.array([0, 0, 0, 0, -0.5])
+        )
+        self.start_z = 0.0
 
-    def _make_expert(self) -> WaypointExpert:
-        return WaypointExpert(self.scaling, ExpertGains(gain=0.6, position_tolerance=1e-4), np.array([0, 0, 0, 0, -0.5]))
+    def place_objects(self, rng: np.random.Generator) -> None:
+        self.gauze.place(self.scene.drop_position(rng), (0.0, 0.0, 0.0, 1.0))
 
-    def _place_objects(self) -> None:
-        self.gauze.place(self._drop_position(), (0.0, 0.0, 0.0, 1.0))
+    def settle(self, held: int | None) -> None:
+        super().settle(held)
+        self.start_z = float(self.gauze.com_pose()[0][2])
 
-    def _after_settle(self) -> None:
-        self._start_z = float(self.gauze.com_pose()[0][2])
-
-    def _sample_goal(self) -> np.ndarray:
-        rng = self.np_random
+    def sample_goal(self, rng: np.random.Generator) -> np.ndarray:
         return np.array([0.55 * self.scaling + 0.1 * rng.standard_normal(), 0.1 * rng.standard_normal(), 3.626])
 
-    def _achieved_goal(self) -> np.ndarray:
+    def achieved_goal(self) -> np.ndarray:
         return np.asarray(self.gauze.com_pose()[0])
 
-    def _lift_reached(self, arm_index: int) -> bool:
-        return float(self.gauze.com_pose()[0][2]) > self._start_z + 0.0025 * self.scaling
+    def lift_reached(self, arm_index: int) -> bool:
+        return float(self.gauze.com_pose()[0][2]) > self.start_z + 0.0025 * self.scaling
 
-    def _plan(self) -> None:
+    def plan(self) -> None:
+        assert self.expert is not None
         s = self.scaling
         x, y, z = self.gauze.com_pose()[0]
         self.expert.plan(
@@ -61,4 +66,17 @@ class GauzeRetrieve(TrayTask):
                 (ArmTarget(np.array([x, y, z + 0.0145 * s]), -0.5),),
                 (ArmTarget(self.goal + np.array([0.0, 0.0, 0.0102 * s]), -0.5),),
             ]
+        )
+
+
+class GauzeRetrieve(PsmEnv):
+    """GauzeRetrieve-v0 (SurRoL): one PSM with rotation locked and an active gripper, starting at mid height; see
+    :class:`GauzeRetrieveTask`.
+
+    :param render_mode: ``None``, ``"rgb_array"`` or ``"human"``
+    """
+
+    def __init__(self, render_mode: str | None = None):
+        super().__init__(
+            lambda sim: PsmRobot(sim, SCALING, lock_rotation=True, start_height="mid"), GauzeRetrieveTask, render_mode
         )

@@ -3,20 +3,23 @@
 from __future__ import annotations
 
 import math
-from typing import ClassVar
 
 import numpy as np
 import pybullet as pb
 
 from surgical_envs.objects import Needle
 from surgical_envs.psm.arm import JAW_OPEN
-from surgical_envs.psm.env import SETTLE_STEPS, ArmSetup, PsmEnv, euler_rotation, two_arms, wrap
+from surgical_envs.psm.env import SCALING, SETTLE_STEPS, PsmEnv
 from surgical_envs.psm.expert import ArmTarget, ExpertGains, WaypointExpert
+from surgical_envs.psm.robot import PITCH_STEP, PitchMode, PsmRobot, two_arms
+from surgical_envs.psm.task import PsmTask
+from surgical_envs.sim import Simulation
 
-#: pitch change per unit of a[3]
-PITCH_STEP = math.radians(15)
-#: fixed roll and yaw of each arm's EEF in pitch mode (PSM1, PSM2)
-PITCH_FRAMES = ((0.0, math.radians(-90)), (math.radians(-180), math.radians(90)))
+#: tip workspaces of PSM1 and PSM2 (unscaled metres)
+WORKSPACES = (
+    np.array([[0.55, 0.60], [0.01, 0.08], [0.695, 0.745]]),
+    np.array([[0.55, 0.60], [-0.08, -0.01], [0.695, 0.745]]),
+)
 #: physics steps for the jaw to close on the needle at reset
 CLOSE_STEPS = 48
 #: where the needle waits, away from everything, while the reset clears the previous episode (scaled world units)
@@ -25,13 +28,8 @@ PARKED = (0.0, 0.0, 100.0)
 MAX_GRASP_TRIES = 50
 
 
-class NeedleRegrasp(PsmEnv):
-    """NeedleRegrasp-v0 (SurRoL, bimanual): PSM1 holds the needle at reset; PSM2 must take it over.
-
-    Pitch mode: each arm's EEF keeps a fixed roll and yaw (PSM1 (0, -90) deg, PSM2 (-180, +90) deg, the jaw pointing
-    along world +x) and a[3] turns the pitch, theta' = clip(wrap(theta + 15 deg a[3]), -90, 90 deg), which rolls the
-    jaw about its own axis. Workspaces: PSM1 x [0.55, 0.60], y [0.01, 0.08], z [0.695, 0.745] m, PSM2 the same with
-    y [-0.08, -0.01]. Table, no tray; both EEFs start at their workspace centres with Euler (0, -90, -90) deg.
+class NeedleRegraspTask(PsmTask):
+    """PSM1 holds the needle at reset; PSM2 must take it over.
 
     Reset grasp: the needle's centre of mass is drawn uniformly in the middle third of PSM1's box, its orientation is
     Euler (-90 deg, beta, 90 deg) with beta ~ U(-105, -75) deg (the arc hangs below its centre in the y-z plane);
@@ -46,51 +44,31 @@ class NeedleRegrasp(PsmEnv):
     -30 deg): centre the needle on y = 0, push PSM2's open jaw over frame 4, close PSM2, open PSM1 (the hand-over
     happens in that step, PSM1's jaw being processed first), pull PSM1 back, carry the needle to the goal with PSM2.
 
-    :param render_mode: ``None``, ``"rgb_array"`` or ``"human"``
+    :param sim: the world
+    :param robot: PSM1 and PSM2 in pitch mode
     """
 
-    arms_setup: ClassVar[tuple[ArmSetup, ...]] = two_arms(
-        np.array([[0.55, 0.60], [0.01, 0.08], [0.695, 0.745]]), np.array([[0.55, 0.60], [-0.08, -0.01], [0.695, 0.745]])
-    )
-    obs_frames: ClassVar[tuple[int, ...]] = (4, 5)
-    rotation_axis: ClassVar[int] = 1
     #: EEF pitch the expert holds both arms at
     EXPERT_PITCH = math.radians(-30)
 
-    def _build_objects(self) -> None:
-        self.needle = Needle(self.sim, self.scaling)
+    def __init__(self, sim: Simulation, robot: PsmRobot):
+        super().__init__(sim, robot, obs_frames=(4, 5))
+        self.pitch = PitchMode()
+        self.needle = Needle(sim, self.scaling)
         self.objects.append(self.needle)
         self.obj = self.needle
         self._start: tuple[np.ndarray, tuple[float, ...], np.ndarray] | None = None
-
-    def _make_expert(self) -> WaypointExpert:
         # the pitch error is turned into 15 deg action units; |a_rot| < 2 always holds, as in SurRoL
         gains = ExpertGains(gain=0.5, position_tolerance=1e-4, angle_tolerance=2.0, angle_clip=1.0, angle_gain=1 / PITCH_STEP)
-        return WaypointExpert(self.scaling, gains, np.array([0, 0, 0, 0, 0.8, 0, 0, 0, 0, -0.8]))
-
-    def _initial_eef(self, arm_index: int) -> np.ndarray:
-        return self.workspaces[arm_index].mean(axis=1)
-
-    def _initial_rotation(self, arm_index: int) -> np.ndarray:
-        return euler_rotation(0.0, -math.pi / 2, -math.pi / 2)
-
-    def _pitch_rotation(self, arm_index: int, pitch: float) -> np.ndarray:
-        roll, yaw = PITCH_FRAMES[arm_index]
-        return euler_rotation(roll, pitch, yaw)
-
-    def _target_rotation(self, arm_index: int, rot_action: float) -> np.ndarray:
-        """Pitch mode: fixed roll and yaw, the pitch integrates and is clipped to [-90, 90] deg."""
-        pitch = self.arms[arm_index].euler()[1]
-        return self._pitch_rotation(arm_index, min(max(wrap(pitch + PITCH_STEP * rot_action), -math.pi / 2), math.pi / 2))
+        self.expert = WaypointExpert(self.scaling, gains, np.array([0, 0, 0, 0, 0.8, 0, 0, 0, 0, -0.8]))
 
     def _tip_to_eef(self, arm_index: int, tip: np.ndarray, pitch: float) -> np.ndarray:
         """EEF position that puts the tip of arm ``arm_index`` at ``tip`` at EEF pitch ``pitch``."""
-        return tip - self._pitch_rotation(arm_index, pitch)[:, 1] * self.arms[arm_index].tip_offset
+        return tip - self.pitch.rotation(arm_index, pitch)[:, 1] * self.robot.arms[arm_index].tip_offset
 
     # ------------------------------------------------------------------------------------------------ episodes
-    def _place_objects(self) -> None:
-        rng = self.np_random
-        box = self.workspaces[0]
+    def place_objects(self, rng: np.random.Generator) -> None:
+        box = self.robot.workspaces[0]
         third = (box[:, 1] - box[:, 0]) / 3.0
         for _ in range(MAX_GRASP_TRIES):
             com = rng.uniform(box[:, 0] + third, box[:, 1] - third)
@@ -108,53 +86,53 @@ class NeedleRegrasp(PsmEnv):
         pos, orn = self.needle.frame_pose(5)
         pitch = pb.getEulerFromQuaternion(orn)[1]
         tip = np.asarray(pos) + np.array([0.0015 * self.scaling, 0.0, 0.0])
-        return self.arms[0].ik(self._tip_to_eef(0, tip, pitch), self._pitch_rotation(0, pitch))
+        return self.robot.arms[0].ik(self._tip_to_eef(0, tip, pitch), self.pitch.rotation(0, pitch))
 
     def _grasp(self, com: np.ndarray, orn: tuple[float, ...], q: np.ndarray) -> bool:
         """Put PSM1 at ``q`` around the needle, make it the holder with its weld, close the jaw on the wire.
 
         :return: whether both fingers touch the needle afterwards (if not, nobody holds it)
         """
-        assert self.grasp is not None
-        arm = self.arms[0]
-        self.grasp.reset()
+        grasp = self.robot.grasp
+        assert grasp is not None
+        arm = self.robot.arms[0]
+        grasp.reset()
         # one physics step with the needle parked away and nothing held, then the arms put back: without it, what the
         # previous episode left in the solver (the arms' and the needle's last contacts and constraints) changes the
         # new grasp slightly, and a seed would not replay exactly
         self.needle.set_com_pose(PARKED, (0.0, 0.0, 0.0, 1.0))
         self.sim.step(1)
-        self._reset_arms()
+        self.robot.home()
         arm.reset_joints(q, JAW_OPEN)
         self.needle.set_com_pose(com.tolist(), orn)
         # the weld holds the needle in place while the jaw closes (the arm stands still)
-        self.grasp.attach_to(0)
+        grasp.attach_to(0)
         arm.set_jaw(0.0)
         self.sim.step(CLOSE_STEPS)
-        if all(self.grasp.touching(0)):
+        if all(grasp.touching(0)):
             return True
-        self.grasp.reset()
+        grasp.reset()
         return False
 
-    def _recover(self) -> None:
-        """Back to the episode's start: PSM1 holding the needle as after the reset grasp."""
-        super()._recover()
+    def after_restore(self) -> None:
+        """PSM1 holding the needle again as after the reset grasp."""
         if self._start is not None:
             self._grasp(*self._start)
             self.sim.step(SETTLE_STEPS)
-            for arm in self.arms:
-                arm.read()
+            self.robot.read()
 
-    def _sample_goal(self) -> np.ndarray:
-        centre = self.workspaces[1].mean(axis=1)
-        return centre + 0.005 * self.scaling * self.np_random.standard_normal(3)
+    def sample_goal(self, rng: np.random.Generator) -> np.ndarray:
+        centre = self.robot.workspaces[1].mean(axis=1)
+        return centre + 0.005 * self.scaling * rng.standard_normal(3)
 
-    def _achieved_goal(self) -> np.ndarray:
+    def achieved_goal(self) -> np.ndarray:
         return np.asarray(self.needle.frame_pose(4)[0])
 
-    def _lift_reached(self, arm_index: int) -> bool:
+    def lift_reached(self, arm_index: int) -> bool:
         return True
 
-    def _plan(self) -> None:
+    def plan(self) -> None:
+        assert self.expert is not None
         s = self.scaling
         px, _, pz = self.needle.frame_pose(5)[0]
         half = Needle.RADIUS * math.sin(math.radians(60)) * s  # half the distance between frames 4 and 5
@@ -182,4 +160,22 @@ class NeedleRegrasp(PsmEnv):
                 step(retreat, opened, (px + 0.005 * s, -half, pz), closed),
                 step(retreat, opened, (float(self.goal[0]), float(self.goal[1]), float(self.goal[2])), closed),
             ]
+        )
+
+
+class NeedleRegrasp(PsmEnv):
+    """NeedleRegrasp-v0 (SurRoL, bimanual): two PSMs in pitch mode (:class:`~surgical_envs.psm.robot.PitchMode`:
+    each EEF keeps a fixed roll and yaw, PSM1 (0, -90) deg, PSM2 (-180, +90) deg, the jaw pointing along world +x,
+    and a[3] turns the pitch, which rolls the jaw about its own axis). Workspaces: PSM1 x [0.55, 0.60], y [0.01, 0.08],
+    z [0.695, 0.745] m, PSM2 the same with y [-0.08, -0.01]. Table, no tray; both EEFs start at their workspace
+    centres with Euler (0, -90, -90) deg. See :class:`NeedleRegraspTask`.
+
+    :param render_mode: ``None``, ``"rgb_array"`` or ``"human"``
+    """
+
+    def __init__(self, render_mode: str | None = None):
+        super().__init__(
+            lambda sim: PsmRobot(sim, SCALING, two_arms(*WORKSPACES), rotation=PitchMode(), start_height="centre"),
+            NeedleRegraspTask,
+            render_mode,
         )

@@ -49,25 +49,25 @@ def test_spaces_and_observation_layout(task):
     assert set(info) == {"is_success"}
     assert env.spec.max_episode_steps == 50
     o = obs["observation"]
-    com = u.obj.com_pose()[0]
+    com = u.task.obj.com_pose()[0]
     np.testing.assert_allclose(o[14:17], com, atol=1e-5)
     np.testing.assert_allclose(o[17:20], o[14:17] - o[0:3], atol=1e-5)
     np.testing.assert_allclose(o[20:23], o[14:17] - o[7:10], atol=1e-5)
-    first, second = u.obs_frames
-    np.testing.assert_allclose(o[23:26], u.obj.frame_pose(first)[0], atol=1e-5)
-    np.testing.assert_allclose(o[29:32], u.obj.frame_pose(second)[0], atol=1e-5)
+    first, second = u.task.obs_frames
+    np.testing.assert_allclose(o[23:26], u.task.obj.frame_pose(first)[0], atol=1e-5)
+    np.testing.assert_allclose(o[29:32], u.task.obj.frame_pose(second)[0], atol=1e-5)
     if task == "NeedleRegrasp-v0":
-        assert u.obs_frames == (4, 5)
+        assert u.task.obs_frames == (4, 5)
         np.testing.assert_allclose(obs["achieved_goal"], o[23:26], atol=1e-6)
     else:
-        assert u.obs_frames == (1, 2)
+        assert u.task.obs_frames == (1, 2)
         np.testing.assert_allclose(obs["achieved_goal"], o[14:17], atol=1e-6)
         # both arms start at the outer top corner of their workspaces, tool down
         np.testing.assert_allclose(o[0:3], [2.5, 0.25, 3.776], atol=1e-4)
         np.testing.assert_allclose(o[7:10], [2.5, -0.25, 3.776], atol=1e-4)
         np.testing.assert_allclose(o[[3, 4, 10, 11]], [-math.pi / 2, 0, -math.pi / 2, 0], atol=1e-3)
         # six blocks resting on the -y pegs, the goal on a +y peg
-        assert all(b.com_pose()[0][1] < 0 for b in u.blocks) and len(u.blocks) == 6
+        assert all(b.com_pose()[0][1] < 0 for b in u.task.blocks) and len(u.task.blocks) == 6
         assert obs["desired_goal"][1] > 0 and obs["desired_goal"][2] == pytest.approx(3.5405, abs=1e-6)
     env.close()
 
@@ -93,8 +93,8 @@ def test_needle_regrasp_reset_grasp(regrasp):
         times.append(time.perf_counter() - start)
         o = obs["observation"]
         # PSM1 holds the needle with a weld, both fingers on the wire, the jaw closed on it
-        assert u.grasp.holder == 0 and u.grasp.weld is not None
-        assert u.grasp.touching(0) == (True, True)
+        assert u.robot.grasp.holder == 0 and u.robot.grasp.weld is not None
+        assert u.robot.grasp.touching(0) == (True, True)
         assert 0.1 < o[6] < 0.2
         # PSM2 waits at its workspace centre with Euler (0, -90, -90) deg (gimbal lock), jaw open
         np.testing.assert_allclose(o[7:10], [2.875, -0.225, 3.651], atol=1e-3)
@@ -105,9 +105,9 @@ def test_needle_regrasp_reset_grasp(regrasp):
         np.testing.assert_array_less(o[14:17], [2.917 + 1e-3, 0.283 + 1e-3, 3.693 + 1e-3])
         # pitch mode: PSM1 keeps roll 0 and yaw -90 deg, so the jaw points along world +x; the tip is 1.5 mm (real)
         # beyond waypoint frame 5 and the wire crosses the jaw (its tangent along the EEF z axis)
-        arm = u.arms[0]
+        arm = u.robot.arms[0]
         assert o[3] == pytest.approx(0.0, abs=1e-3) and o[5] == pytest.approx(-math.pi / 2, abs=1e-3)
-        frame_pos, frame_orn = u.needle.frame_pose(5)
+        frame_pos, frame_orn = u.task.needle.frame_pose(5)
         np.testing.assert_allclose(arm.tip_position() - frame_pos, [0.0075, 0.0, 0.0], atol=1.5e-3)
         tangent = np.array(pb.getMatrixFromQuaternion(frame_orn)).reshape(3, 3)[:, 1]
         assert abs(tangent @ arm.eef_rot[:, 2]) > 0.999
@@ -139,32 +139,32 @@ def test_needle_regrasp_hand_over(regrasp, monkeypatch):
     u = regrasp.unwrapped
     obs, _ = regrasp.reset(seed=2)
     # the expert's third waypoint closes PSM2 on frame 4 while PSM1 still holds
-    while u.expert.current < 3:
+    while u.task.expert.current < 3:
         obs, *_ = regrasp.step(u.expert_action(obs))
-    assert u.grasp.touching(1) == (True, True)
-    assert u.grasp.holder == 0
+    assert u.robot.grasp.touching(1) == (True, True)
+    assert u.robot.grasp.holder == 0
     # PSM2's close, with both its fingers on the wire, is a no-op while PSM1 holds
     obs, *_ = regrasp.step(np.array([0, 0, 0, 0, -1, 0, 0, 0, 0, -1], dtype=float))
-    assert u.grasp.touching(1) == (True, True)
-    assert u.grasp.holder == 0
+    assert u.robot.grasp.touching(1) == (True, True)
+    assert u.robot.grasp.holder == 0
     # fourth waypoint: PSM1 opens; PSM1's jaw is processed first, so PSM2 takes over and welds in the same step
     action = u.expert_action(obs)
     assert action[4] > 0 and action[9] < 0
     obs, *_ = regrasp.step(action)
-    assert u.grasp.holder == 1 and u.grasp.weld is not None
+    assert u.robot.grasp.holder == 1 and u.robot.grasp.weld is not None
     # PSM2 carries the needle on its own
     before = obs["achieved_goal"].copy()
     for _ in range(3):
         obs, *_ = regrasp.step(np.array([0, 0, 0, 0, 1, 0, 0, -1, 0, -1], dtype=float))
-    assert u.grasp.holder == 1
+    assert u.robot.grasp.holder == 1
     assert obs["achieved_goal"][2] < before[2] - 0.1
 
     # the other way round takes a step more: PSM1's close comes before PSM2's release
-    monkeypatch.setattr(u.grasp, "touching", lambda arm_index: (True, True))
+    monkeypatch.setattr(u.robot.grasp, "touching", lambda arm_index: (True, True))
     regrasp.step(np.array([0, 0, 0, 0, -1, 0, 0, 0, 0, 1], dtype=float))
-    assert u.grasp.holder == -1
+    assert u.robot.grasp.holder == -1
     regrasp.step(np.array([0, 0, 0, 0, -1, 0, 0, 0, 0, 1], dtype=float))
-    assert u.grasp.holder == 0
+    assert u.robot.grasp.holder == 0
 
 
 @pytest.mark.parametrize("task", TASKS)
@@ -209,7 +209,7 @@ def test_tools_of_the_two_arms_collide():
         d1 = np.clip((target - o[0:3]) / 0.05, -1, 1)
         d2 = np.clip((target - o[7:10]) / 0.05, -1, 1)
         obs, *_ = env.step(np.concatenate([d1, [0, 1], d2, [0, 1]]))
-        touched |= len(pb.getContactPoints(u.arms[0].body, u.arms[1].body, **kw)) > 0
+        touched |= len(pb.getContactPoints(u.robot.arms[0].body, u.robot.arms[1].body, **kw)) > 0
     assert touched
     env.close()
 
@@ -230,8 +230,8 @@ def test_object_flying_off_and_adversarial_actions(task):
     u = env.unwrapped
     obs, _ = env.reset(seed=0)
     # the object thrown far away: the episode goes on, the expert keeps answering
-    u.obj.set_com_pose([60.0, -40.0, 30.0], (0.0, 0.0, 0.0, 1.0))
-    pb.resetBaseVelocity(u.obj.body, [500.0, 300.0, -200.0], [80.0, 0.0, 0.0], physicsClientId=u.sim.client)
+    u.task.obj.set_com_pose([60.0, -40.0, 30.0], (0.0, 0.0, 0.0, 1.0))
+    pb.resetBaseVelocity(u.task.obj.body, [500.0, 300.0, -200.0], [80.0, 0.0, 0.0], physicsClientId=u.sim.client)
     for _ in range(10):
         obs, reward, _, _, info = env.step(u.expert_action(obs))
         assert all(np.all(np.isfinite(v)) for v in obs.values())
@@ -246,12 +246,12 @@ def test_needle_regrasp_non_finite_state_is_recovered(regrasp):
     start = obs["observation"].copy()
     for _ in range(3):
         obs, *_ = regrasp.step(u.expert_action(obs))
-    pb.resetBasePositionAndOrientation(u.needle.body, [math.nan, 0.0, 3.5], [0, 0, 0, 1], physicsClientId=u.sim.client)
+    pb.resetBasePositionAndOrientation(u.task.needle.body, [math.nan, 0.0, 3.5], [0, 0, 0, 1], physicsClientId=u.sim.client)
     obs, _, _, truncated, info = regrasp.step(PSM1_CLOSED)
     assert truncated and info["physics_failure"]
     # back to the episode's start: PSM1 holding the needle as after the reset grasp
     np.testing.assert_allclose(obs["observation"], start, atol=1e-3)
-    assert u.grasp.holder == 0 and u.grasp.weld is not None
+    assert u.robot.grasp.holder == 0 and u.robot.grasp.weld is not None
     obs, _ = regrasp.reset(seed=1)
     _, _, _, truncated, info = regrasp.step(PSM1_CLOSED)
     assert not truncated and "physics_failure" not in info

@@ -80,9 +80,9 @@ def test_sparse_reward_and_vectorised_compute_reward(env_id):
     assert not terminated and not truncated
     goals = np.repeat(obs["desired_goal"][None], 4, axis=0)
     achieved = goals.copy()
-    achieved[1] += env.distance_threshold * 0.5
-    achieved[2] += env.distance_threshold * 2.0
-    achieved[3] -= env.distance_threshold * 1.5
+    achieved[1] += env.task.distance_threshold * 0.5
+    achieved[2] += env.task.distance_threshold * 2.0
+    achieved[3] -= env.task.distance_threshold * 1.5
     rewards = env.compute_reward(achieved, goals, [info] * 4)
     assert rewards.shape == (4,)
     np.testing.assert_array_equal(rewards, [0.0, 0.0, -1.0, -1.0])
@@ -119,9 +119,9 @@ def test_pixel_error_flag_makes_wz_independent_of_expert_calls():
     obs, _ = env.reset(seed=3)
     for action in actions:
         obs, *_ = env.step(action)
-    delta = env.ecm.roll_error(env.ecm.joints())
+    delta = env.robot.arm.roll_error(env.robot.arm.joints())
     env.step(actions[0])
-    assert env.ecm.wz == pytest.approx(ROLL_GAIN * delta)
+    assert env.robot.arm.wz == pytest.approx(ROLL_GAIN * delta)
 
 
 def test_ecm_reach_dmove_moves_camera_the_right_way():
@@ -140,10 +140,10 @@ def test_ecm_reach_command_past_a_joint_limit_is_dropped():
     dropped = []
     for _ in range(12):  # up the RCM z-axis: the pitch runs into its -45 deg limit after 7 steps
         env.step(np.array([0.0, 0.0, 1.0]))
-        dropped.append(env.command_dropped)
+        dropped.append(env.robot.command_dropped)
     assert dropped == [False] * 7 + [True] * 5
-    assert np.deg2rad(-45.0) < env.ecm.joints()[1] < np.deg2rad(-30.0)
-    np.testing.assert_allclose(env.ecm.joints(), env.ecm.targets, atol=1e-5)
+    assert np.deg2rad(-45.0) < env.robot.arm.joints()[1] < np.deg2rad(-30.0)
+    np.testing.assert_allclose(env.robot.arm.joints(), env.robot.arm.targets, atol=1e-5)
 
 
 def test_misorient_roll_sign_and_measure():
@@ -152,11 +152,11 @@ def test_misorient_roll_sign_and_measure():
     after, *_ = env.step(np.array([1.0]))
     # SurRoL: a = +1 changes the misorientation by about -2.7 deg
     assert np.rad2deg(after["achieved_goal"][0] - obs["achieved_goal"][0]) == pytest.approx(-2.7, abs=0.3)
-    ecm = env.ecm
+    ecm = env.robot.arm
 
     def measure(joints):
         frame = ecm.end_frame(np.asarray(joints))
-        return misorientation(frame[:3, 3] + 0.02 * frame[:3, 2], ecm.camera_rotation(np.asarray(joints)), *env._reference)
+        return misorientation(frame[:3, 3] + 0.02 * frame[:3, 2], ecm.camera_rotation(np.asarray(joints)), *env.task.reference)
 
     assert measure([0.0, 0.0, 0.0, 0.0]) == pytest.approx(0.0, abs=1e-9)
     # a pure roll about the optical axis turns the image by exactly that angle (insertion does not matter)
@@ -172,14 +172,14 @@ def test_centroid_from_mask_agrees_with_projection_and_full_render():
         env.reset(seed=seed)
         for _ in range(3):
             env.step(rng.uniform(-1, 1, 3))
-            joints = env.ecm.joints()
-            mask, view = env.endoscope.target_mask(joints, env.cubes)
-            _, full = env.endoscope.render(joints)
+            joints = env.robot.arm.joints()
+            mask, view = env.robot.endoscope.target_mask(joints, env.task.cubes)
+            _, full = env.robot.endoscope.render(joints)
             # rendering only the possible occluders gives exactly the target pixels of a full render
-            np.testing.assert_array_equal(mask, full == env.cubes.target)
-            in_view, centroid = env.endoscope.centroid(joints, env.cubes)
+            np.testing.assert_array_equal(mask, full == env.task.cubes.target)
+            in_view, centroid = env.robot.endoscope.centroid(joints, env.task.cubes)
             if in_view:
-                projected = env.endoscope.project(view, env.cubes.positions()[0])
+                projected = env.robot.endoscope.project(view, env.task.cubes.positions()[0])
                 assert np.abs(centroid - projected).max() < 0.05
                 checked += 1
     assert checked >= 8
@@ -188,7 +188,7 @@ def test_centroid_from_mask_agrees_with_projection_and_full_render():
 def test_out_of_view_target_uses_projection():
     env = make("StaticTrack-v0")
     env.reset(seed=0)
-    env.cubes.place(env.cubes.target, np.array([0.08, 2.0, 0.05]), 0.0)
+    env.task.cubes.place(env.task.cubes.target, np.array([0.08, 2.0, 0.05]), 0.0)
     obs, *_ = env.step(np.zeros(3))
     assert obs["observation"][6] == 0.0
     # image right is world +y at the home pose: far to the right, beyond the image edge
@@ -227,32 +227,32 @@ def test_active_track_trajectory_is_seeded_and_start_index_carries_over():
     env, other = make("ActiveTrack-v0"), make("ActiveTrack-v0")
     env.reset(seed=5)
     other.reset(seed=5)
-    np.testing.assert_array_equal(env.trajectory.points, other.trajectory.points)
-    points = env.trajectory.points
+    np.testing.assert_array_equal(env.task.trajectory.points, other.task.trajectory.points)
+    points = env.task.trajectory.points
     assert points.shape == (2000, 2)
     assert points[:, 0].min() > -0.45 and points[:, 0].max() < 0.75 and np.abs(points[:, 1]).max() < 0.55
     gaps = np.linalg.norm(np.diff(np.vstack([points, points[:1]]), axis=0), axis=1)
     assert gaps.max() < 5 * np.median(gaps)  # closed, no jump from the last sample back to the first
     other.reset(seed=6)
-    assert not np.array_equal(other.trajectory.points, points)
+    assert not np.array_equal(other.task.trajectory.points, points)
     for _ in range(7):
         env.step(np.zeros(3))
-    assert env.path_index == 70
+    assert env.task.path_index == 70
     env.reset()
-    assert env.path_index == 70
-    np.testing.assert_allclose(env.cubes.positions()[0][:2], env.trajectory[70], atol=2e-3)
+    assert env.task.path_index == 70
+    np.testing.assert_allclose(env.task.cubes.positions()[0][:2], env.task.trajectory[70], atol=2e-3)
     env.reset(seed=5)
-    assert env.path_index == 0
+    assert env.task.path_index == 0
 
 
 def test_active_track_target_pushes_sleeping_distractors_away():
     env = make("ActiveTrack-v0")
     env.reset(seed=0)
-    blocker = env.cubes.bodies[1]
-    ahead = np.array([*env.trajectory[env.path_index + 30], 0.04])
-    env.cubes.place(blocker, ahead, 0.0)
+    blocker = env.task.cubes.bodies[1]
+    ahead = np.array([*env.task.trajectory[env.task.path_index + 30], 0.04])
+    env.task.cubes.place(blocker, ahead, 0.0)
     env.sim.step(30)
-    env.cubes.rest()
+    env.task.cubes.rest()
     for _ in range(8):
         env.step(np.zeros(3))
     assert np.linalg.norm(env.sim.base_pose(blocker)[0][:2] - ahead[:2]) > 0.02
@@ -262,9 +262,9 @@ def test_active_track_terminates_when_target_leaves_view():
     env = make("ActiveTrack-v0")
     env.reset(seed=0)
     far = np.array([-2.0, 0.0])
-    env.trajectory.points[:] = far
-    env.cubes.place(env.cubes.target, np.array([*far, 0.05]), 0.0)
-    env._pin_target()
+    env.task.trajectory.points[:] = far
+    env.task.cubes.place(env.task.cubes.target, np.array([*far, 0.05]), 0.0)
+    env.task.pin_target()
     _, reward, terminated, _, info = env.step(np.zeros(3))
     assert terminated and info["target_lost"] and not info["in_view"]
     assert reward < 0.5
@@ -287,11 +287,11 @@ def test_bad_actions_raise_clear_errors_and_big_ones_are_clipped():
 def test_flying_cube_does_not_break_the_env():
     env = make("StaticTrack-v0")
     env.reset(seed=0)
-    env.sim.call(pb.resetBaseVelocity, env.cubes.target, [0.0, 0.0, 400.0], [50.0, 0.0, 0.0])
+    env.sim.call(pb.resetBaseVelocity, env.task.cubes.target, [0.0, 0.0, 400.0], [50.0, 0.0, 0.0])
     for _ in range(20):
         obs, *_ = env.step(env.action_space.sample())
         assert np.all(np.isfinite(flat(obs))) and env.observation_space.contains(obs)
-    assert np.abs(env.cubes.positions()).max() < 5.0
+    assert np.abs(env.task.cubes.positions()).max() < 5.0
 
 
 def test_close_releases_the_world():

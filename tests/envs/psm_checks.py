@@ -27,10 +27,10 @@ def run_expert(env: gym.Env, seed: int) -> tuple[float, int | None, list[tuple[i
     info = {"is_success": 0.0}
     holders = []
     for t in range(50):
-        before = u.grasp.holder if u.grasp is not None else -1
+        before = u.robot.grasp.holder if u.robot.grasp is not None else -1
         action = u.expert_action(obs)
         obs, _, _, _, info = env.step(action)
-        holders.append((before, u.grasp.holder if u.grasp is not None else -1, action))
+        holders.append((before, u.robot.grasp.holder if u.robot.grasp is not None else -1, action))
         if first is None and info["is_success"]:
             first = t + 1
     return info["is_success"], first, holders

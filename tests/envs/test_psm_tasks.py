@@ -64,12 +64,12 @@ def test_object_observation_layout():
     env = gym.make("NeedlePick-v0").unwrapped
     obs, _ = env.reset(seed=2)
     o = obs["observation"]
-    com, _ = pb.getBasePositionAndOrientation(env.needle.body, physicsClientId=env.sim.client)
+    com, _ = pb.getBasePositionAndOrientation(env.task.needle.body, physicsClientId=env.sim.client)
     np.testing.assert_allclose(o[7:10], com, atol=1e-5)
     np.testing.assert_allclose(o[10:13], o[7:10] - o[0:3], atol=1e-5)
     np.testing.assert_allclose(o[13:16], obs["achieved_goal"], atol=1e-6)
     # COM 2R/pi (scaled) from the arc centre towards the arc middle; the mid-arc waypoint R from the centre
-    centre = np.asarray(env.needle.frame_pose(0)[0])
+    centre = np.asarray(env.task.needle.frame_pose(0)[0])
     assert np.linalg.norm(o[7:10] - centre) == pytest.approx(2 * Needle.RADIUS * 5 / math.pi, abs=1e-5)
     assert np.linalg.norm(o[13:16] - centre) == pytest.approx(Needle.RADIUS * 5, abs=1e-5)
     # the needle settled on the pad (arc centre 3.4106 scaled in SurRoL)
@@ -96,7 +96,7 @@ def test_object_observation_layout():
 def test_grasp_activation_weld_and_release():
     env = gym.make("NeedlePick-v0").unwrapped
     obs, _ = env.reset(seed=0)
-    grasp = env.grasp
+    grasp = env.robot.grasp
     # closing in the air touches nothing: no activation
     for _ in range(3):
         obs, *_ = env.step(np.array([0.0, 0.0, 0.0, 0.0, -1.0]))
@@ -116,7 +116,7 @@ def test_grasp_activation_weld_and_release():
     assert history[activated][0] and all(history[activated][1])
     # the weld comes after the friction lift of 5 mm real above the settled height
     assert welded > activated
-    assert history[welded][4] > env._start_z + 0.025
+    assert history[welded][4] > env.task.start_z + 0.025
     assert not history[welded - 1][3]
     # opening releases
     obs, *_ = env.step(np.array([0.0, 0.0, 0.0, 0.0, 1.0]))
@@ -129,10 +129,10 @@ def test_weld_released_when_fingers_lose_the_object(monkeypatch):
     obs, _ = env.reset(seed=0)
     for _ in range(40):
         obs, *_ = env.step(env.expert_action(obs))
-    assert env.grasp.weld is not None
-    monkeypatch.setattr(env.grasp, "touching", lambda arm_index: (False, False))
+    assert env.robot.grasp.weld is not None
+    monkeypatch.setattr(env.robot.grasp, "touching", lambda arm_index: (False, False))
     env.step(np.array([0.0, 0.0, 0.0, 0.0, -1.0]))
-    assert env.grasp.holder == -1 and env.grasp.weld is None
+    assert env.robot.grasp.holder == -1 and env.robot.grasp.weld is None
     env.close()
 
 
@@ -211,7 +211,7 @@ def test_non_finite_state_is_recovered():
     u = env.unwrapped
     obs, _ = env.reset(seed=0)
     start = obs["observation"].copy()
-    pb.resetBasePositionAndOrientation(u.needle.body, [math.nan, 0.0, 3.5], [0, 0, 0, 1], physicsClientId=u.sim.client)
+    pb.resetBasePositionAndOrientation(u.task.needle.body, [math.nan, 0.0, 3.5], [0, 0, 0, 1], physicsClientId=u.sim.client)
     obs, _, _, truncated, info = env.step(np.zeros(5))
     assert truncated and info["physics_failure"]
     assert np.all(np.isfinite(obs["observation"]))
@@ -230,8 +230,8 @@ def test_non_finite_welded_object_is_recovered():
     start = obs["observation"].copy()
     for _ in range(40):
         obs, *_ = env.step(u.expert_action(obs))
-    assert u.grasp.weld is not None
-    pb.resetBasePositionAndOrientation(u.needle.body, [math.nan, 0.0, 3.5], [0, 0, 0, 1], physicsClientId=u.sim.client)
+    assert u.robot.grasp.weld is not None
+    pb.resetBasePositionAndOrientation(u.task.needle.body, [math.nan, 0.0, 3.5], [0, 0, 0, 1], physicsClientId=u.sim.client)
     obs, _, _, truncated, info = env.step(np.array([0.0, 0.0, 0.0, 0.0, -1.0]))
     assert truncated and info["physics_failure"]
     np.testing.assert_allclose(obs["observation"], start, atol=1e-5)

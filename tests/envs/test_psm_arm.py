@@ -10,7 +10,7 @@ import pytest
 import surgical_envs  # noqa: F401  (registers the ids)
 from surgical_envs.psm import kinematics
 from surgical_envs.psm.arm import JAW_OPEN, Psm
-from surgical_envs.psm.env import PSM1, tool_down
+from surgical_envs.psm.robot import PSM1, tool_down
 from surgical_envs.sim import Simulation
 
 # SurRoL's measured initial joints for PSM1 with the EEF at (2.5, 0.25, 3.776), tool down, yaw 90 deg
@@ -74,7 +74,7 @@ def test_action_step_size_and_motion_box():
     assert obs["observation"][2] - start[2] == pytest.approx(0.05, abs=1e-3)
     for _ in range(40):
         obs, *_ = env.step(np.array([1.0, -1.0, 1.0, 0.0, 1.0]))
-    low, high = env.motion_boxes[0]
+    low, high = env.robot.motion_boxes[0]
     np.testing.assert_allclose(high, [3.02, 0.27, 3.856], atol=1e-9)
     np.testing.assert_allclose(low, [2.48, -0.27, 3.426], atol=1e-9)
     assert np.all(obs["observation"][:3] <= high + 1e-3) and obs["observation"][1] >= low[1] - 1e-3
@@ -119,8 +119,8 @@ def test_tool_passes_through_fixtures_but_not_objects():
     for _ in range(6):
         obs, *_ = env.step(np.array([0.0, 0.0, -1.0, 0.0, 1.0]))
     # as in SurRoL the EEF reaches the floor of the motion box (the tip below the tray floor) ...
-    assert obs["observation"][2] == pytest.approx(env.motion_boxes[0][0][2], abs=2e-3)
-    arm = env.arms[0].body
+    assert obs["observation"][2] == pytest.approx(env.robot.motion_boxes[0][0][2], abs=2e-3)
+    arm = env.robot.arms[0].body
     # ... but here without contacts against the fixtures
     for fixture in env.fixtures:
         assert not pb.getContactPoints(arm, fixture, **kw)
