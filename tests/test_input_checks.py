@@ -8,6 +8,8 @@ import io
 import json
 import logging
 import os
+import subprocess
+import sys
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -92,7 +94,7 @@ BAD_ARGUMENTS = [
     (dict(train_freq=(1, "epoch")), r"train_freq\[1\] must be one of 'step', 'episode', got 'epoch'"),
     (dict(learning_rate=float("nan")), r"learning_rate must be a finite number > 0, got nan"),
     (dict(learning_rate=-1e-3), r"learning_rate must be a finite number > 0, got -0.001"),
-    (dict(seed=-1), r"seed must be an integer in \[0, 4.29497e\+09\], got -1"),
+    (dict(seed=-1), r"seed must be an integer in \[0, 4294967295\], got -1"),
     (dict(n_demos=0), r"n_demos must be an integer >= 1, got 0"),
     (dict(demo_seed=-2), r"demo_seed must be an integer in .*got -2"),
     (dict(target_clip=(1.0, 0.0)), r"target_clip must be 'auto', None or \(low, high\) with low < high"),
@@ -461,3 +463,36 @@ def test_benchmark_cli_exits_1_when_cells_failed(tmp_path, monkeypatch):
     for failure in (tmp_path / "failures").iterdir():
         failure.unlink()
     assert benchmark_cli.main([*SWEEP, "--results", str(tmp_path)]) == 0
+
+
+def test_benchmark_run_where_every_cell_fails_exits_1(tmp_path):
+    """A cell that fails in its worker (here: a constructor argument only the model checks) is recorded, the sweep
+    says so, and the exit status is 1, not the 0 of a finished sweep."""
+    tests = Path(__file__).parent
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tests), os.environ.get("PYTHONPATH", "")])}
+    command = [
+        sys.executable,
+        "-m",
+        "sb3_dex.benchmark",
+        *SWEEP,
+        "--set",
+        "gamma=1.0",
+        "--results",
+        str(tmp_path),
+        "--jobs",
+        "1",
+    ]
+    done = subprocess.run(command, capture_output=True, text=True, env=env, timeout=300, check=False)
+    assert done.returncode == 1, done.stdout + done.stderr
+    assert "FAILED dex__PointTrack-v0" in done.stdout and "gamma must be a finite number in [0, 1)" in done.stdout
+    assert "1 cells failed" in done.stdout and "Traceback" not in done.stdout + done.stderr
+    assert len(list((tmp_path / "failures").glob("*.json"))) == 1
+
+
+def test_benchmark_report_needs_result_files(tmp_path, capsys):
+    for results in (tmp_path / "missing", tmp_path):
+        with pytest.raises(SystemExit) as exit_:
+            benchmark_cli.main(["report", "--results", str(results), "--out", str(tmp_path / "report" / "results")])
+        assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert "no such folder" in err and "no result files" in err

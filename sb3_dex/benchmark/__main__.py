@@ -123,6 +123,18 @@ def _check_settings(overrides: dict[str, object], algos: list[str]) -> None:
             raise ValueError(f"--set {', '.join(unknown)}: not an argument of {algo} ({ALGORITHM_PRESETS[algo][0].__name__})")
 
 
+def _check_report(args: argparse.Namespace) -> None:
+    """A report needs result files to read and a folder to write to."""
+    from sb3_dex.benchmark.report import load_records
+
+    missing = [str(folder) for folder in args.results if not folder.is_dir()]
+    if missing:
+        raise ValueError(f"--results: no such folder {', '.join(missing)}")
+    if not load_records(args.results):
+        raise ValueError(f"--results: no result files in {', '.join(map(str, args.results))}; run the sweep first")
+    check_writable_folder(args.out.parent)
+
+
 def _check_run(args: argparse.Namespace) -> None:
     """What would only fail once workers run: the folders to write, the backend."""
     check_writable_folder(args.results)
@@ -173,7 +185,11 @@ def main(argv: list[str] | None = None) -> int:
         command = "python -m sb3_dex.benchmark " + " ".join(
             shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:])
         )
-        notes = args.notes.read_text() if args.notes else None
+        try:
+            _check_report(args)
+            notes = args.notes.read_text() if args.notes else None
+        except (ValueError, OSError) as exc:
+            parser.error(str(exc))
         path = write_report(args.results, args.out, command, reps=args.reps, notes=notes)
         print(f"wrote {path}")
         return 0
