@@ -18,8 +18,6 @@ from surgical_envs.ecm.robot import EcmRobot
 from surgical_envs.ecm.scene import Hideable, make_ground
 from surgical_envs.sim import Simulation
 
-#: bounds of the robot state: eye position in the RCM frame (m; the eye is never 0.26 m from the RCM) and Euler angles
-ROBOT_STATE_HIGH = (1.0, 1.0, 1.0, np.pi, np.pi, np.pi)
 #: physics steps of settling after a reset (0.25 s)
 SETTLE_STEPS = 60
 #: third-person camera: look-at point, distance, yaw and pitch (deg), vertical fov (deg), near, far

@@ -12,6 +12,8 @@ from surgical_envs.sim import Simulation
 
 #: 'dmove' (camera-eye displacement), 'cVc' (camera velocity) or 'droll' (camera roll), see :class:`ECM`
 ACTION_MODES = ("dmove", "cVc", "droll")
+#: bounds of the robot state: eye position in the RCM frame (m; the eye is never 0.26 m from the RCM) and Euler angles
+ROBOT_STATE_HIGH = (1.0, 1.0, 1.0, np.pi, np.pi, np.pi)
 
 
 class EcmRobot:

@@ -25,8 +25,7 @@ import numpy as np
 
 from surgical_envs.ecm import camera
 from surgical_envs.ecm.arm import WZ_LIMIT
-from surgical_envs.ecm.env import ROBOT_STATE_HIGH
-from surgical_envs.ecm.robot import EcmRobot
+from surgical_envs.ecm.robot import ROBOT_STATE_HIGH, EcmRobot
 from surgical_envs.ecm.scene import Cubes, Hideable
 from surgical_envs.sim import Simulation
 

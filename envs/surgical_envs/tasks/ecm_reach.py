@@ -7,8 +7,8 @@ import numpy as np
 from surgical_envs.base import GoalTask
 from surgical_envs.ecm import kinematics as kin
 from surgical_envs.ecm.arm import DMOVE_STEP
-from surgical_envs.ecm.env import ROBOT_STATE_HIGH, EcmGoalEnv, goal_space
-from surgical_envs.ecm.robot import EcmRobot
+from surgical_envs.ecm.env import EcmGoalEnv, goal_space
+from surgical_envs.ecm.robot import ROBOT_STATE_HIGH, EcmRobot
 from surgical_envs.ecm.scene import Hideable
 from surgical_envs.objects import Marker
 from surgical_envs.sim import Simulation
