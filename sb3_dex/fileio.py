@@ -17,6 +17,7 @@ import os
 import socket
 import tempfile
 import threading
+import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO, Any
@@ -24,6 +25,8 @@ from typing import IO, Any
 from filelock import FileLock
 
 _HOST = socket.gethostname().replace(os.sep, "_")
+#: temporary files of versions that did not name their writer: older than this, no write can still be going on
+UNNAMED_TEMPORARY_MAX_AGE_S = 86_400.0
 _umask_lock = threading.Lock()
 
 
@@ -58,7 +61,8 @@ def _temporary_prefix(dest: Path) -> str:
 
 
 def remove_stale_temporaries(path: str | os.PathLike[str]) -> list[Path]:
-    """Delete the temporary files of :func:`atomic_write` to ``path`` whose writer (a process of this host) is gone.
+    """Delete the temporary files of :func:`atomic_write` to ``path`` whose writer (a process of this host) is gone,
+    and those of older versions (no writer in the name) not touched for a day.
 
     :param path: the destination whose temporaries to clean
     :return: the files removed
@@ -69,11 +73,19 @@ def remove_stale_temporaries(path: str | os.PathLike[str]) -> list[Path]:
     for candidate in dest.parent.glob(f"{glob.escape(prefix)}*.tmp"):
         writer = candidate.name[len(prefix) : -len(".tmp")].rpartition(".")[0]
         pid, _, host = writer.partition("@")
-        if host == _HOST and pid.isdigit() and not pid_alive(int(pid)):
+        orphaned = host == _HOST and pid.isdigit() and not pid_alive(int(pid))
+        if orphaned or (not writer and _age(candidate) > UNNAMED_TEMPORARY_MAX_AGE_S):
             with contextlib.suppress(FileNotFoundError):
                 candidate.unlink()
                 removed.append(candidate)
     return removed
+
+
+def _age(path: Path) -> float:
+    try:
+        return time.time() - path.stat().st_mtime
+    except FileNotFoundError:
+        return 0.0
 
 
 @contextlib.contextmanager

@@ -10,6 +10,7 @@ import logging
 import os
 import subprocess
 import sys
+import time
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -195,12 +196,16 @@ def test_stale_temporaries_of_dead_writers_are_removed(tmp_path):
     alive = tmp_path / f".out.json.{os.getpid()}@{host}.abcd1234.tmp"
     elsewhere = tmp_path / ".out.json.1@another-host.abcd1234.tmp"
     other_file = tmp_path / f".out.json.bak.999999999@{host}.abcd1234.tmp"
-    for path in (dead, alive, elsewhere, other_file):
+    unnamed_old, unnamed_new = tmp_path / ".out.json.k3j4h5g6.tmp", tmp_path / ".out.json.q1w2e3r4.tmp"
+    for path in (dead, alive, elsewhere, other_file, unnamed_old, unnamed_new):
         path.write_text("partial")
-    assert remove_stale_temporaries(tmp_path / "out.json") == [dead]
+    two_days_ago = time.time() - 2 * 86_400
+    os.utime(unnamed_old, (two_days_ago, two_days_ago))
+    assert sorted(remove_stale_temporaries(tmp_path / "out.json")) == sorted([dead, unnamed_old])
     with atomic_write(tmp_path / "out.json", "w") as handle:
         handle.write("{}")
-    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["out.json", alive.name, elsewhere.name, other_file.name])
+    kept = ["out.json", alive.name, elsewhere.name, other_file.name, unnamed_new.name]
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(kept)
 
 
 # ------------------------------------------------------------------------------------------------------ reading
