@@ -501,3 +501,37 @@ def test_benchmark_report_needs_result_files(tmp_path, capsys):
         assert exit_.value.code == 2
     err = capsys.readouterr().err
     assert "no such folder" in err and "no result files" in err
+
+
+MODEL_SAVER = """
+import sys
+import gymnasium as gym
+import toy_envs
+from sb3_dex import DEX
+from sb3_dex.demos import collect_demonstrations
+
+demos = collect_demonstrations("PointTrack-v0", 1, progress_bar=False)
+model = DEX("MlpPolicy", gym.make("PointTrack-v0"), demonstrations=demos)
+model.save(sys.argv[1])
+print("saved", flush=True)
+while True:
+    model.save(sys.argv[1])
+"""
+
+
+@pytest.mark.parametrize("trial", range(2))
+def test_a_model_save_killed_midway_leaves_a_complete_model(tmp_path, trial):
+    tests = Path(__file__).parent
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tests), os.environ.get("PYTHONPATH", "")])}
+    path = tmp_path / "model.zip"
+    saver = subprocess.Popen([sys.executable, "-c", MODEL_SAVER, str(path)], stdout=subprocess.PIPE, text=True, env=env)
+    assert saver.stdout is not None and saver.stdout.readline() == "saved\n"
+    time.sleep(np.random.default_rng(trial).uniform(0.0, 0.5))
+    saver.kill()
+    saver.wait()
+    with zipfile.ZipFile(path) as archive:
+        assert archive.testzip() is None and "data" in archive.namelist()
+    assert DEX.load(path).observation_space.shape == (4,)
+    # what a kill can leave is the hidden temporary file, which the next save removes
+    DEX.load(path).save(path)
+    assert [p.name for p in tmp_path.iterdir()] == ["model.zip"]
