@@ -62,6 +62,7 @@ class GoalTask:
         return self.is_success(np.asarray(achieved_goal), np.asarray(desired_goal)).astype(np.float32) - 1.0
 
     def evaluate(self, obs: dict[str, np.ndarray]) -> tuple[float, bool, dict[str, Any]]:
+        """Reward ``success - 1``, never terminated, ``info["is_success"]`` as 0.0 or 1.0."""
         success = bool(self.is_success(obs["achieved_goal"], obs["desired_goal"]))
         return float(success) - 1.0, False, {"is_success": float(success)}
 

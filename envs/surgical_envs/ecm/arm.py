@@ -119,7 +119,8 @@ class ECM:
     """The endoscope camera arm in a :class:`~surgical_envs.sim.Simulation`, with SurRoL's action modes.
 
     Besides the joint state the arm keeps two values of SurRoL's camera controller: ``pixel_error`` (the vector ``h``
-    of the roll-correction decay, written by the visual-servo experts) and ``wz``, the last roll-correction rate.
+    of the roll-correction decay, set by the visual-servo experts through :meth:`set_pixel_error`) and ``wz``, the last
+    roll-correction rate.
 
     :param sim: the world to build the arm in
     """
@@ -182,6 +183,10 @@ class ECM:
         self.pixel_error = np.zeros(2)
         self.wz = 0.0
         self._command(joints)
+
+    def set_pixel_error(self, pixel_error: np.ndarray) -> None:
+        """The image error ``h`` (pixels) the roll correction decays with, from the next ``cVc`` command on."""
+        self.pixel_error = np.asarray(pixel_error, dtype=np.float64)
 
     def joints(self) -> np.ndarray:
         """Current joint values (yaw, pitch, insertion in metres, roll)."""

@@ -150,6 +150,11 @@ class Cubes:
         if body in self.sleepers:
             self.sim.call(pb.changeDynamics, body, -1, activationState=pb.ACTIVATION_STATE_WAKE_UP)
 
+    def spawn_at(self, index: int, position: tuple[float, float, float], yaw: float) -> None:
+        """Make ``position`` cube ``index``'s spawn point (where :meth:`recover` puts it back) and place it there."""
+        self.spawn[index] = position
+        self.place(self.bodies[index], self.spawn[index], yaw)
+
     def rest(self) -> None:
         """Put the cubes that can sleep to sleep (call once they have settled)."""
         for body in self.sleepers:
@@ -180,8 +185,7 @@ class Cubes:
                     spot = candidate
                     break
             placed.append(spot)
-            self.spawn[index] = (spot[0], spot[1], height)
-            self.place(self.bodies[index], self.spawn[index], rng.uniform(-3.14, 3.14))
+            self.spawn_at(index, (spot[0], spot[1], height), rng.uniform(-3.14, 3.14))
 
     def recover(self, limit: float = 5.0) -> None:
         """Put back at its spawn point any cube whose pose is not finite or that left the scene (fell or flew off)."""

@@ -81,7 +81,7 @@ class Tracking:
     def before_action(self) -> None:
         """With ``pixel_error_from_centroid``, hand the current centroid's pixel error to the camera controller."""
         if self.pixel_error_from_centroid:
-            self.robot.arm.pixel_error = self.centroid * np.array([camera.WIDTH, camera.HEIGHT])
+            self.robot.arm.set_pixel_error(self.centroid * np.array([camera.WIDTH, camera.HEIGHT]))
 
     def observe(self) -> np.ndarray:
         """The 10-value observation; also refreshes :attr:`in_view` and :attr:`centroid`."""
@@ -94,7 +94,7 @@ class Tracking:
         """The visual-servo expert's action for a 10-value observation."""
         centroid, wz = np.asarray(observation[7:9], dtype=np.float64), float(observation[9])
         pixel_error = centroid * np.array([camera.WIDTH, camera.HEIGHT])
-        self.robot.arm.pixel_error = pixel_error
+        self.robot.arm.set_pixel_error(pixel_error)
         if np.linalg.norm(pixel_error) < self.servo.dead_zone and abs(wz) < 0.1:
             return np.zeros(3, dtype=np.float32)
         u, v = pixel_error

@@ -25,6 +25,7 @@ from surgical_envs.psm.robot import PSM1, PSM2_BASE, ArmSetup, PsmRobot, euler_r
 from surgical_envs.psm.task import PsmTask
 from surgical_envs.sim import Simulation
 
+# the arm set-ups and rotation helpers lived here before the robot had its own module: their import path stays
 __all__ = [
     "PSM1",
     "PSM2_BASE",

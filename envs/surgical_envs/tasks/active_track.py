@@ -93,8 +93,7 @@ class ActiveTrackTask:
         start = self.trajectory[self.path_index]
         yaw = rng.uniform(-np.pi / 2, np.pi / 2)
         self._pin_orientation = list(pb.getQuaternionFromEuler([0.0, 0.0, yaw]))
-        self.cubes.spawn[0] = (start[0], start[1], self.HEIGHT)
-        self.cubes.place(self.cubes.target, self.cubes.spawn[0], yaw)
+        self.cubes.spawn_at(0, (start[0], start[1], self.HEIGHT), yaw)
         self.pin_target()
         self.cubes.scatter(rng, (-0.5, 0.6), (-0.4, 0.4), self.HEIGHT, 0.12, first=1, taken=[start])
 
