@@ -535,3 +535,14 @@ def test_a_model_save_killed_midway_leaves_a_complete_model(tmp_path, trial):
     # what a kill can leave is the hidden temporary file, which the next save removes
     DEX.load(path).save(path)
     assert [p.name for p in tmp_path.iterdir()] == ["model.zip"]
+
+
+def test_run_sweep_refuses_cells_that_would_never_end(tmp_path):
+    from sb3_dex.benchmark import Cell
+    from sb3_dex.benchmark.runner import run_sweep
+
+    with pytest.raises(ValueError, match=r"eval_every of cell dex__PointTrack-v0.* must be an integer >= 1, got 0"):
+        run_sweep([Cell("dex", BOX, 0, eval_every=0)], tmp_path)
+    with pytest.raises(ValueError, match="jobs must be an integer >= 1, got 0"):
+        run_sweep([Cell("dex", BOX, 0)], tmp_path, jobs=0)
+    assert not list(tmp_path.iterdir())

@@ -135,6 +135,11 @@ def run_sweep(
     """
     check_int("jobs", jobs, minimum=1)
     check_choice("backend", backend, ("local", "ray"))
+    for cell in cells:
+        # an eval_every of 0 would evaluate and checkpoint at every env step: a run that never ends
+        for name in ("steps", "eval_every", "eval_episodes", "n_demos"):
+            check_int(f"{name} of cell {cell.name}", getattr(cell, name), minimum=1)
+        check_int(f"seed of cell {cell.name}", cell.seed, minimum=0)
     results.mkdir(parents=True, exist_ok=True)
     demo_cache = demo_cache or results / "demos"
     todo = [cell for cell in cells if not is_done(results, cell)]
