@@ -2,19 +2,19 @@
 
 File format (``.npz``, version 1): numeric arrays only, so loading never needs pickle.
 
-=====================  ======================  ============================================================
-key                    dtype / shape           meaning
-=====================  ======================  ============================================================
-``meta``               0-d unicode string      JSON record, see below
-``episode_lengths``    int64 ``(N,)``          T_i, the number of actions of episode i
-``obs.<key>``          ``(sum(T_i + 1), ...)`` observations per dict key, episode after episode (T_i + 1 each:
-                                               the reset observation, then one per step); ``obs`` for Box spaces
-``actions``            float32 ``(sum T_i, A)`` actions in env units
-``rewards``            float32 ``(sum T_i,)``   rewards
-``terminations``       bool ``(sum T_i,)``      ``terminated`` flags
-``truncations``        bool ``(sum T_i,)``      ``truncated`` flags
-``successes``          float32 ``(sum T_i,)``   ``info["is_success"]`` per step (only when the env reports it)
-=====================  ======================  ============================================================
+=====================  ==========================  ============================================================
+key                    dtype / shape               meaning
+=====================  ==========================  ============================================================
+``meta``               0-d unicode string          JSON record, see below
+``episode_lengths``    int64 ``(N,)``              T_i, the number of actions of episode i
+``obs.<key>``          ``(sum(T_i + 1), ...)``     observations per dict key, episode after episode (T_i + 1 each:
+                                                   the reset observation, then one per step); ``obs`` for Box spaces
+``actions``            float32 ``(sum T_i, A)``    actions in env units
+``rewards``            float32 ``(sum T_i,)``      rewards
+``terminations``       bool ``(sum T_i,)``         ``terminated`` flags
+``truncations``        bool ``(sum T_i,)``         ``truncated`` flags
+``successes``          float32 ``(sum T_i,)``      ``info["is_success"]`` per step (only when the env reports it)
+=====================  ==========================  ============================================================
 
 The JSON ``meta`` record holds ``format`` ("sb3_dex.demos"), ``version``, ``env_id``, ``observation_space`` and
 ``action_space`` descriptions (keys, shapes, dtypes; action bounds), ``n_episodes``, ``produced_by`` (how the
