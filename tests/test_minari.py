@@ -117,7 +117,7 @@ def test_foreign_goal_dataset_with_success_flags():
     demos.check_spaces(env.observation_space, env.action_space)
 
 
-@pytest.mark.filterwarnings("ignore:.*(eval_env|env_spec) is None:UserWarning")
+@pytest.mark.filterwarnings("ignore:.*(eval_env|env_spec).* None:UserWarning")
 def test_foreign_flat_dataset_without_success_flags():
     _foreign_dataset("track-v0", with_success=False, flat=True)
     demos = from_minari("track-v0")
