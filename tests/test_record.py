@@ -321,3 +321,11 @@ def test_keyboard_recording_in_the_pybullet_window(tmp_path):
     assert np.asarray(window_area.convert("L"), dtype=float).std() > 20
     if os.environ.get("SB3_DEX_RECORD_SCREENSHOT"):
         window_area.resize((768, 576), Image.LANCZOS).save(os.environ["SB3_DEX_RECORD_SCREENSHOT"])
+
+
+def test_keyboard_recording_without_a_display_says_so(tmp_path, monkeypatch, capsys):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    if not sys.platform.startswith("linux"):
+        pytest.skip("DISPLAY is how Linux finds the X server")
+    assert main(["record", "--env", "NeedleReach-v0", "-o", str(tmp_path / "x.npz")]) == 2
+    assert "needs a display" in capsys.readouterr().err

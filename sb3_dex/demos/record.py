@@ -36,6 +36,7 @@ import argparse
 import enum
 import importlib
 import json
+import os
 import sys
 import time
 from collections.abc import Callable, Mapping
@@ -392,8 +393,9 @@ def record_with_keyboard(
 ) -> Demonstrations:
     """Open the task in the PyBullet GUI and record keyboard teleoperation (key map: see the module docstring).
 
-    Needs a display. PyBullet's own keyboard shortcuts are switched off so that the keys only drive the arm.
-    Progress is printed and shown in the window.
+    Needs a display (on Linux, ``DISPLAY``; else a RuntimeError). PyBullet's own keyboard shortcuts are switched off
+    where PyBullet allows it, and the key map avoids the letters it keeps. Progress is printed and shown in the
+    window.
 
     :param env_id: a task id (made with ``render_mode="human"``)
     :param n_episodes: episodes to keep
@@ -409,6 +411,12 @@ def record_with_keyboard(
     """
     import pybullet as pb
 
+    if sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+        # PyBullet's GUI ends the whole process when it finds no X server: say so first
+        raise RuntimeError(
+            "keyboard recording opens a PyBullet window and needs a display (DISPLAY is not set): run it on a desktop "
+            "or under xvfb-run, or record a controller with --controller module:function"
+        )
     env = gym.make(env_id, render_mode="human", **(env_kwargs or {}))
     try:
         client = _gui_client(env)
@@ -558,7 +566,7 @@ def run_record(args: argparse.Namespace) -> int:
             finally:
                 env.close()
         demos.save(args.output)
-    except (DemoError, ValueError, ImportError, gym.error.Error) as exc:
+    except (DemoError, ValueError, ImportError, RuntimeError, gym.error.Error) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(f"saved {demos.describe()} to {args.output}")
