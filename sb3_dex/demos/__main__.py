@@ -6,8 +6,11 @@ import argparse
 import json
 import sys
 
-from sb3_dex.demos.collect import collect_demonstrations
+from sb3_dex.common.checks import MAX_SEED, check_env_id, import_modules, int_arg, json_object_arg
+from sb3_dex.demos.collect import CollectionError, collect_demonstrations
 from sb3_dex.demos.dataset import DemoError, Demonstrations
+from sb3_dex.demos.record import add_record_parser, run_record
+from sb3_dex.fileio import check_writable
 
 
 def _import_tasks() -> None:
@@ -21,10 +24,10 @@ def main(argv: list[str] | None = None) -> int:
 
     collect = sub.add_parser("collect", help="run an env's scripted expert and save the episodes")
     collect.add_argument("--env", required=True, help="gymnasium id, e.g. NeedlePick-v0")
-    collect.add_argument("-n", "--n-episodes", type=int, default=100, help="episodes to keep (default 100)")
+    collect.add_argument("-n", "--n-episodes", type=int_arg(1), default=100, help="episodes to keep (default 100)")
     collect.add_argument("-o", "--output", required=True, help="output .npz file")
-    collect.add_argument("--seed", type=int, default=0, help="seed of the first episode (default 0)")
-    collect.add_argument("--env-kwargs", type=json.loads, default={}, help="JSON dict of gym.make keyword arguments")
+    collect.add_argument("--seed", type=int_arg(0, MAX_SEED), default=0, help="seed of the first episode (default 0)")
+    collect.add_argument("--env-kwargs", type=json_object_arg, default={}, help="JSON dict of gym.make keyword arguments")
     collect.add_argument("--keep-failures", action="store_true", help="keep episodes in which the expert failed")
     collect.add_argument("--gym-packages", nargs="*", default=[], help="extra modules to import (they register envs)")
 
@@ -38,12 +41,18 @@ def main(argv: list[str] | None = None) -> int:
     info.add_argument("path")
     info.add_argument("--trusted", action="store_true", help="allow pickle (SurRoL-style files)")
 
+    add_record_parser(sub)
+
     args = parser.parse_args(argv)
+    if args.command == "record":
+        return run_record(args)
+    try:
+        _check_usage(args)
+    except (ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     try:
         if args.command == "collect":
-            _import_tasks()
-            for module in args.gym_packages:
-                __import__(module)
             demos = collect_demonstrations(
                 args.env,
                 args.n_episodes,
@@ -63,10 +72,23 @@ def main(argv: list[str] | None = None) -> int:
             demos = Demonstrations.load(args.path, trusted=args.trusted)
             print(demos.describe())
             print(json.dumps(demos.metadata, indent=2, sort_keys=True))
+    except CollectionError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
     except DemoError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     return 0
+
+
+def _check_usage(args: argparse.Namespace) -> None:
+    """What can be known to fail before any episode is collected or file read: the env id, the output file."""
+    if args.command == "collect":
+        _import_tasks()
+        import_modules("--gym-packages", args.gym_packages)
+        check_env_id("--env", args.env)
+    if args.command in ("collect", "convert"):
+        check_writable(args.output)
 
 
 if __name__ == "__main__":
