@@ -13,6 +13,7 @@ whose states also enter the normaliser's statistics.
 
 from __future__ import annotations
 
+import inspect
 import logging
 import os
 import pathlib
@@ -107,7 +108,8 @@ class NormalizedOffPolicyMixin:
         check_int("stats_window_size", self._stats_window_size, minimum=1)  # type: ignore[attr-defined]
         check_seed("seed", self.seed)
         _check_train_freq(self.train_freq)  # type: ignore[attr-defined]
-        if not callable(self.learning_rate):  # type: ignore[attr-defined]
+        # only where the user sets it: an algorithm without gradient steps (VINN) passes 0 itself
+        if not callable(self.learning_rate) and "learning_rate" in inspect.signature(type(self).__init__).parameters:  # type: ignore[attr-defined]
             check_real("learning_rate", self.learning_rate, 0.0, low_open=True)  # type: ignore[attr-defined]
         # TD3-family arguments, where the algorithm has them
         if hasattr(self, "policy_delay"):

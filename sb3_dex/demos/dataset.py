@@ -220,7 +220,6 @@ class Demonstrations(Sequence[Episode]):
             in another namespace, e.g. ``SurRoL/NeedlePick-v0`` for ``NeedlePick-v0``, counts as the same) raise
             :class:`DemoEnvMismatchError` unless :attr:`any_env` is set
         """
-        self._check_env_id(env_id)
         first = self.episodes[0].observations
         if isinstance(observation_space, spaces.Dict):
             if not isinstance(first, dict):
@@ -258,11 +257,12 @@ class Demonstrations(Sequence[Episode]):
                         f"actions have shape {action_space.shape}: the metadata does not describe these demos"
                     )
             if not (np.allclose(recorded["low"], action_space.low) and np.allclose(recorded["high"], action_space.high)):
-
                 raise DemoError(
                     f"action bounds differ: demos were recorded with [{recorded['low']}, {recorded['high']}], "
                     f"the env has [{action_space.low.tolist()}, {action_space.high.tolist()}]"
                 )
+        # last: a difference of shapes or bounds names the problem more precisely than the env id
+        self._check_env_id(env_id)
 
     def _check_env_id(self, env_id: str | None) -> None:
         recorded = self.metadata.get("env_id")
