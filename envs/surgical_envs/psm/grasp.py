@@ -56,9 +56,7 @@ class Grasp:
     def touching(self, arm_index: int) -> tuple[bool, bool]:
         """Whether each finger of an arm touches the object (contacts of the last physics step)."""
         arm = self.arms[arm_index]
-        return tuple(  # type: ignore[return-value]
-            len(self.sim.call(pb.getContactPoints, arm.body, self.body, linkIndexA=link)) > 0 for link in arm.FINGERS
-        )
+        return tuple(self.sim.contact(arm.body, link, self.body) for link in arm.FINGERS)  # type: ignore[return-value]
 
     def try_activate(self, arm_index: int) -> None:
         """Jaw command "close" from an arm: it becomes the holder if free and both fingers touch."""
