@@ -12,6 +12,10 @@ SB3 buffers with a second, separate *demonstration store* (a buffer of the same 
   drawn (the reference's ``her_seq`` sampler). With ``next_actions=False`` it draws from every demo transition
   (the reference's ``her`` sampler, used by DDPGBC, CoL, SQIL, AWAC and AMP).
 * ``demo_transitions()`` returns the demos with their original goals, e.g. as a kNN support or a BC data set.
+* ``sample_minibatches()`` / ``sample_demo_minibatches()`` draw every minibatch of one ``train()`` call in one go:
+  minibatch ``i`` (rows ``[i·B, (i+1)·B)``) has exactly the distribution of one ``sample()`` / ``sample_demos()``
+  call, but the index draws, HER relabelling and ``compute_reward`` run once for all of them.
+  :func:`sample_minibatches` does the same for SB3's own buffers.
 
 Observations are stored raw and normalised at sample time exactly like agent data (VecNormalize, if any).
 The store is pickled with the buffer, so ``save_replay_buffer``/``load_replay_buffer`` keep the demos.
@@ -20,7 +24,7 @@ The store is pickled with the buffer, so ``save_replay_buffer``/``load_replay_bu
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, Literal, NamedTuple, overload
+from typing import Any, Literal, NamedTuple, TypeVar, overload
 
 import numpy as np
 import torch as th
@@ -49,18 +53,107 @@ class DemoSamples(NamedTuple):
 Samples = ReplayBufferSamples | DictReplayBufferSamples
 
 
-def concat_samples(first: Samples, second: Samples) -> Samples:
-    """Concatenate two SB3 sample batches of the same type along the batch axis."""
+AnySamples = TypeVar("AnySamples", ReplayBufferSamples, DictReplayBufferSamples, DemoSamples)
+
+
+def concat_samples(first: AnySamples, *others: AnySamples) -> AnySamples:
+    """Concatenate SB3 sample batches of the same type along the batch axis."""
     fields: dict[str, Any] = {}
     for name, a in first._asdict().items():
-        b = getattr(second, name)
-        if a is None or b is None:
+        rest = [getattr(other, name) for other in others]
+        if a is None or any(b is None for b in rest):
             fields[name] = None
         elif isinstance(a, dict):
-            fields[name] = {key: th.cat((a[key], b[key])) for key in a}
+            fields[name] = {key: th.cat([a[key], *(b[key] for b in rest)]) for key in a}
         else:
-            fields[name] = th.cat((a, b))
+            fields[name] = th.cat([a, *rest])
     return type(first)(**fields)
+
+
+def take_rows(samples: AnySamples, rows: th.Tensor | slice) -> AnySamples:
+    """The rows ``rows`` (an index tensor or a slice) of every field of a sample batch."""
+    fields: dict[str, Any] = {}
+    for name, value in samples._asdict().items():
+        if value is None:
+            fields[name] = None
+        elif isinstance(value, dict):
+            fields[name] = {key: tensor[rows] for key, tensor in value.items()}
+        else:
+            fields[name] = value[rows]
+    return type(samples)(**fields)
+
+
+class Part(NamedTuple):
+    """One part of a set of minibatches: rows drawn iid from one source (``rows``: their flat buffer indices), and how
+    many of them each minibatch holds."""
+
+    samples: Any
+    counts: np.ndarray
+    rows: np.ndarray
+
+
+def assemble_minibatches(parts: list[Part], batch_size: int) -> Any:
+    """Lay out parts as ``len(counts)`` minibatches of ``batch_size`` rows, one after the other.
+
+    Minibatch ``i`` holds ``counts[i]`` rows of each part, the parts in the given order, as SB3's samplers concatenate
+    them (e.g. real then virtual HER transitions). The rows of a part are iid, so which of them go to which
+    minibatch does not matter; they are taken in order.
+    """
+    parts = [part for part in parts if part.counts.sum() > 0]
+    counts = np.stack([part.counts for part in parts], axis=1)
+    offsets = np.cumsum(counts, axis=1) - counts
+    destinations = []
+    for j, part_counts in enumerate(part.counts for part in parts):
+        batch = np.repeat(np.arange(len(counts)), part_counts)
+        within = np.arange(part_counts.sum()) - np.repeat(np.cumsum(part_counts) - part_counts, part_counts)
+        destinations.append(batch * batch_size + offsets[batch, j] + within)
+    order = np.argsort(np.concatenate(destinations), kind="stable")
+    stacked = concat_samples(*(part.samples for part in parts))
+    return take_rows(stacked, th.as_tensor(order, device=stacked.actions.device))
+
+
+def her_parts(buffer: HerReplayBuffer, valid: np.ndarray, counts: np.ndarray, env: VecNormalize | None) -> list[Part]:
+    """Real and virtual parts of HER minibatches of ``counts[i]`` rows each, drawn uniformly from the flat ``valid``
+    indices of ``(buffer_size, n_envs)`` (SB3's ``HerReplayBuffer.sample``: the first ``int(her_ratio·n)`` rows of a
+    minibatch relabelled, real rows first in the output)."""
+    n_virtual = np.floor(buffer.her_ratio * counts).astype(np.int64)
+    n_real = counts - n_virtual
+    parts = []
+    for part_counts, get_samples in ((n_real, buffer._get_real_samples), (n_virtual, buffer._get_virtual_samples)):
+        if part_counts.sum():
+            rows = np.random.choice(valid, size=int(part_counts.sum()))
+            parts.append(Part(get_samples(*np.unravel_index(rows, buffer.ep_length.shape), env), part_counts, rows))
+    return parts
+
+
+def sample_minibatches(buffer: ReplayBuffer, n_batches: int, batch_size: int, env: VecNormalize | None = None) -> Samples:
+    """``n_batches`` minibatches of ``batch_size`` rows drawn in one go, as one batch of ``n_batches · batch_size`` rows.
+
+    Rows ``[i·B, (i+1)·B)`` have the distribution of one ``buffer.sample(batch_size)``: for SB3's plain buffers that is
+    ``n_batches · B`` iid rows; for its HER buffer the real/virtual split of each minibatch is kept. The demo buffers of
+    this module also mix in their demonstrations per minibatch (:meth:`DemoHerReplayBuffer.sample_minibatches`).
+
+    :param buffer: the replay buffer
+    :param n_batches: number of minibatches
+    :param batch_size: rows per minibatch
+    :param env: VecNormalize whose statistics normalise the batch, if any
+    """
+    if isinstance(buffer, _DemoStoreMixin):
+        return buffer.sample_minibatches(n_batches, batch_size, env)
+    if isinstance(buffer, HerReplayBuffer):
+        valid = _valid_her_rows(buffer)
+        return assemble_minibatches(her_parts(buffer, valid, np.full(n_batches, batch_size), env), batch_size)
+    return buffer.sample(n_batches * batch_size, env)
+
+
+def _valid_her_rows(buffer: HerReplayBuffer) -> np.ndarray:
+    valid = np.flatnonzero(buffer.ep_length > 0)
+    if len(valid) == 0:
+        raise RuntimeError(
+            "Unable to sample before the end of the first episode. We recommend choosing a value "
+            "for learning_starts that is greater than the maximum number of timesteps in the environment."
+        )
+    return valid
 
 
 class _DemoStoreMixin:
@@ -199,6 +292,42 @@ class _DemoStoreMixin:
             return demo_part
         return concat_samples(self.sample_agent(batch_size - from_demos, env), demo_part)
 
+    def sample_minibatches(self, n_batches: int, batch_size: int, env: VecNormalize | None = None) -> Samples:
+        """``n_batches`` replay minibatches drawn in one go (see :func:`sample_minibatches`): minibatch ``i`` is
+        distributed as one ``sample(batch_size)``, demonstrations mixed in as there."""
+        n_demo = np.zeros(n_batches, dtype=np.int64)
+        if self.demo_in_replay and self.demo_store is not None:
+            n_agent = self.size() * self.n_envs  # type: ignore[attr-defined]
+            share = self.n_demo_transitions / (self.n_demo_transitions + n_agent)
+            n_demo = np.random.binomial(batch_size, share, size=n_batches)
+        parts = self._agent_parts(batch_size - n_demo, env)
+        if n_demo.sum():
+            parts += self._store_parts(np.arange(self.n_demo_transitions), n_demo, env)
+        return assemble_minibatches(parts, batch_size)
+
+    def sample_demo_minibatches(
+        self, n_batches: int, batch_size: int, env: VecNormalize | None = None, next_actions: bool = True
+    ) -> Any:
+        """``n_batches`` demo minibatches drawn in one go: minibatch ``i`` (rows ``[i·B, (i+1)·B)``) is distributed as
+        one ``sample_demos(batch_size, env, next_actions)``."""
+        self._check_demos()
+        pool = self._demo_candidates if next_actions else np.arange(self.n_demo_transitions)
+        if len(pool) == 0:
+            raise RuntimeError("every demonstration episode has a single step: no transition has a next action")
+        parts = self._store_parts(pool, np.full(n_batches, batch_size), env)
+        if next_actions:
+            parts = [part._replace(samples=self._with_next_actions(part.samples, part.rows)) for part in parts]
+        return assemble_minibatches(parts, batch_size)
+
+    def _agent_parts(self, counts: np.ndarray, env: VecNormalize | None) -> list[Part]:
+        """Parts of minibatches with ``counts[i]`` agent rows each, drawn as ``sample_agent`` draws them."""
+        raise NotImplementedError
+
+    def _store_parts(self, pool: np.ndarray, counts: np.ndarray, env: VecNormalize | None) -> list[Part]:
+        """Parts of minibatches with ``counts[i]`` demo rows each, drawn uniformly from the store rows ``pool`` (and
+        HER-relabelled like ``sample_demos``)."""
+        raise NotImplementedError
+
     def _make_store(self, size: int) -> ReplayBuffer:
         raise NotImplementedError
 
@@ -308,6 +437,15 @@ class DemoHerReplayBuffer(_DemoStoreMixin, HerReplayBuffer):
         virtual = self._get_virtual_samples(batch_index[:n_virtual], env_index[:n_virtual], env)
         return concat_samples(real, virtual)  # type: ignore[return-value]
 
+    def _agent_parts(self, counts: np.ndarray, env: VecNormalize | None) -> list[Part]:
+        if self._valid_index is None:
+            self._valid_index = _valid_her_rows(self)
+        return her_parts(self, self._valid_index, counts, env)
+
+    def _store_parts(self, pool: np.ndarray, counts: np.ndarray, env: VecNormalize | None) -> list[Part]:
+        assert self.demo_store is not None
+        return her_parts(self.demo_store, pool, counts, env)
+
     def _make_store(self, size: int) -> HerReplayBuffer:
         return HerReplayBuffer(
             size,
@@ -380,6 +518,14 @@ class DemoReplayBuffer(_DemoStoreMixin, ReplayBuffer):
     def sample_agent(self, batch_size: int, env: VecNormalize | None = None) -> ReplayBufferSamples:
         return ReplayBuffer.sample(self, batch_size, env)
 
+    def _agent_parts(self, counts: np.ndarray, env: VecNormalize | None) -> list[Part]:
+        return [Part(ReplayBuffer.sample(self, int(counts.sum()), env), counts, np.zeros(0, dtype=np.int64))]
+
+    def _store_parts(self, pool: np.ndarray, counts: np.ndarray, env: VecNormalize | None) -> list[Part]:
+        assert self.demo_store is not None
+        rows = np.random.choice(pool, size=int(counts.sum()))
+        return [Part(self.demo_store._get_samples(rows, env), counts, rows)]
+
     def _make_store(self, size: int) -> ReplayBuffer:
         return ReplayBuffer(
             size,
@@ -412,4 +558,12 @@ def _row(observations: np.ndarray | dict[str, np.ndarray], t: int) -> Any:
     return observations[t][None]
 
 
-__all__ = ["DemoHerReplayBuffer", "DemoReplayBuffer", "DemoSamples", "check_goal_space", "concat_samples"]
+__all__ = [
+    "DemoHerReplayBuffer",
+    "DemoReplayBuffer",
+    "DemoSamples",
+    "check_goal_space",
+    "concat_samples",
+    "sample_minibatches",
+    "take_rows",
+]

@@ -13,6 +13,8 @@ import torch as th
 from stable_baselines3.common.torch_layers import create_mlp
 from torch import nn
 
+from sb3_dex.common.training import optimize
+
 
 @runtime_checkable
 class ExpertEstimator(Protocol):
@@ -51,12 +53,17 @@ class KNNExpert:
         self.temperature = temperature
 
     def estimate(self, states: th.Tensor, support_states: th.Tensor, support_actions: th.Tensor) -> th.Tensor:
-        if self.k > len(support_states):
-            raise ValueError(f"k = {self.k} is larger than the support set ({len(support_states)} demo states)")
+        """Also over leading batch axes: ``states (..., B, D)`` against ``support_states (..., M, D)`` (broadcast)."""
+        if self.k > support_states.shape[-2]:
+            raise ValueError(f"k = {self.k} is larger than the support set ({support_states.shape[-2]} demo states)")
         distances = th.cdist(states, support_states)
-        nearest, index = distances.topk(self.k, dim=1, largest=False)
-        weights = th.softmax(-nearest / self.temperature, dim=1)
-        return th.einsum("bk,bka->ba", weights, support_actions[index])
+        nearest, index = distances.topk(self.k, dim=-1, largest=False)
+        weights = th.softmax(-nearest / self.temperature, dim=-1)
+        leading = th.broadcast_shapes(index.shape[:-2], support_actions.shape[:-2])
+        actions = support_actions.expand(*leading, *support_actions.shape[-2:])
+        # the actions of the k nearest support states: (..., B, k, A)
+        neighbours = th.take_along_dim(actions.unsqueeze(-3), index.expand(*leading, *index.shape[-2:]).unsqueeze(-1), dim=-2)
+        return th.einsum("...bk,...bka->...ba", weights, neighbours)
 
 
 class BCExpert(nn.Module):
@@ -95,13 +102,9 @@ class BCExpert(nn.Module):
     ) -> th.Tensor:
         return self.net(states)
 
-    def train_step(self, states: th.Tensor, actions: th.Tensor) -> float:
-        """One supervised step on ``(states, actions)``; returns the loss ``mean ‖π(s) - a‖² / dim_a``."""
-        loss = action_distance(self.net(states), actions).mean()
-        self.optimizer.zero_grad()
-        loss.backward()
-        self.optimizer.step()
-        return loss.item()
+    def train_step(self, states: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """One supervised step on ``(states, actions)``; returns the loss ``mean ‖π(s) - a‖² / dim_a`` (detached)."""
+        return optimize(self.optimizer, action_distance(self.net(states), actions).mean())
 
 
 def action_distance(a: th.Tensor, b: th.Tensor) -> th.Tensor:

@@ -30,7 +30,7 @@ from sb3_dex.baselines import (
     make_model,
     preset,
 )
-from sb3_dex.baselines.common import TrainLog
+from sb3_dex.common.training import TrainLog
 from sb3_dex.demos import collect_demonstrations
 from sb3_dex.estimators import action_distance
 
@@ -212,6 +212,7 @@ def test_pure_rl_update_is_sb3s(ours, theirs, extra):
         BitFlippingEnv(n_bits=4, continuous=True),
         action_noise=None,
         action_l2=0.0,
+        **({"update_loop": "reference"} if issubclass(ours, NormalizedTD3) else {}),
         policy_kwargs=dict(net_arch=[32, 32], input_keys="all", normalize_observations=False),
         **common,
         **extra,
@@ -231,7 +232,7 @@ def test_ddpg_has_the_reference_extras():
     assert model._target_clip_range == pytest.approx((-100.0, 0.0))
     assert model.critic.n_critics == 1 and model.policy_delay == 1 and model.target_noise_clip == 0.0
     batch = model.replay_buffer.sample(16)
-    loss, actions = model._actor_loss(batch.observations)
+    loss, actions = model._actor_loss(model.policy.state(batch.observations))
     q = model.critic.q1_forward(batch.observations, actions)
     assert loss.item() == pytest.approx((-q.mean() + actions.pow(2).mean()).item(), rel=1e-5)
 
@@ -242,8 +243,10 @@ class _FixedCritic:
 
     def __init__(self, best: th.Tensor):
         self.best = best
+        self.q_networks = [self.q_value]
 
-    def q1_forward(self, observations, actions):
+    def q_value(self, states_and_actions):
+        actions = states_and_actions[:, -len(self.best) :]
         return -(actions - self.best).pow(2).sum(dim=1, keepdim=True)
 
 
@@ -257,13 +260,14 @@ def test_q_filter_keeps_demo_actions_the_target_critic_prefers():
     assert 0 < expected.sum() < len(expected)
     # the mask follows the TARGET critic; the online critic disagrees and must not matter
     model.critic_target, model.critic = _FixedCritic(best), _FixedCritic(-best)
-    mask = model.q_filter_mask(demo.observations, demo.actions, policy_actions)
+    states = model.policy.state(demo.observations)
+    mask = model.q_filter_mask(states, demo.actions, policy_actions)
     th.testing.assert_close(mask, expected)
-    bc_loss, kept = model._bc_loss(demo.observations, demo.actions, policy_actions)
+    bc_loss, kept = model._bc_loss(states, demo.actions, policy_actions)
     assert bc_loss.item() == pytest.approx((expected * action_distance(policy_actions, demo.actions)).mean().item())
     assert kept == pytest.approx(expected.mean().item())
     model.q_filter = False
-    bc_loss, kept = model._bc_loss(demo.observations, demo.actions, policy_actions)
+    bc_loss, kept = model._bc_loss(states, demo.actions, policy_actions)
     assert kept == 1.0 and bc_loss.item() == pytest.approx(action_distance(policy_actions, demo.actions).mean().item())
 
 

@@ -26,7 +26,7 @@ def small_dex(env, **kwargs) -> DEX:
 
 
 def test_parity_with_td3_her_when_alpha_is_zero(bitflip_demos):
-    """With α = 0, no action penalty and TD3's settings, DEX must reproduce TD3 + HerReplayBuffer bit for bit."""
+    """With α = 0, no action penalty, TD3's settings and the reference loop, DEX reproduces TD3 + HER bit for bit."""
     common = dict(learning_starts=100, seed=3, policy_kwargs=dict(net_arch=[64, 64]))
     td3 = TD3("MultiInputPolicy", BitFlippingEnv(n_bits=4, continuous=True), replay_buffer_class=HerReplayBuffer, **common)
     td3.learn(300)
@@ -45,6 +45,7 @@ def test_parity_with_td3_her_when_alpha_is_zero(bitflip_demos):
         target_clip=None,
         demonstrations=bitflip_demos,
         replay_buffer_kwargs=dict(demo_in_replay=False),
+        update_loop="reference",
         learning_starts=100,
         seed=3,
         policy_kwargs=dict(net_arch=[64, 64], n_critics=2, input_keys="all", normalize_observations=False),
@@ -79,6 +80,7 @@ def _one_update(guidance: str, alpha: float):
         n_demos=3,
         target_clip=None,
         action_l2=0.0,
+        update_loop="reference",
     )
     model.learn(100)
     model.guidance, model.alpha = guidance, alpha

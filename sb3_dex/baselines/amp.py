@@ -12,8 +12,8 @@ from stable_baselines3.common.torch_layers import create_mlp
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from torch import nn
 
-from sb3_dex.baselines.common import TrainLog, optimize
 from sb3_dex.baselines.sac import NormalizedSAC
+from sb3_dex.common.training import TrainLog, optimize
 from sb3_dex.demo_learning import DemoLearningMixin, DemoSource
 from sb3_dex.dex.policies import NormalizedSACPolicy
 
@@ -50,7 +50,7 @@ class Discriminator(nn.Module):
         with th.no_grad():
             return (1 - 0.25 * (self(states) - 1).pow(2)).clamp(min=0.0)
 
-    def train_step(self, expert_states: th.Tensor, policy_states: th.Tensor) -> dict[str, float]:
+    def train_step(self, expert_states: th.Tensor, policy_states: th.Tensor) -> dict[str, th.Tensor]:
         """One LSGAN step with gradient penalty; returns the loss and the mean scores of both sides."""
         expert_scores, policy_scores = self(expert_states), self(policy_states)
         mix = th.rand(len(expert_states), 1, device=expert_states.device)
@@ -60,8 +60,8 @@ class Discriminator(nn.Module):
         loss = (expert_scores - 1).pow(2).mean() + (policy_scores + 1).pow(2).mean() + self.gradient_penalty * penalty
         return {
             "disc_loss": optimize(self.optimizer, loss),
-            "disc_expert_score": expert_scores.mean().item(),
-            "disc_policy_score": policy_scores.mean().item(),
+            "disc_expert_score": expert_scores.detach().mean(),
+            "disc_policy_score": policy_scores.detach().mean(),
         }
 
 

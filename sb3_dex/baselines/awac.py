@@ -9,8 +9,8 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, PyTorchObs, Schedule
 
-from sb3_dex.baselines.common import TrainLog, optimize
 from sb3_dex.baselines.sac import NormalizedSAC
+from sb3_dex.common.training import TrainLog, optimize
 from sb3_dex.demo_learning import DemoLearningMixin, DemoSource
 from sb3_dex.dex.policies import NormalizedSACPolicy
 

@@ -13,8 +13,8 @@ from stable_baselines3.common.type_aliases import GymEnv, PyTorchObs, Schedule
 from stable_baselines3.td3.policies import Actor
 from torch import nn
 
-from sb3_dex.baselines.common import optimize
 from sb3_dex.baselines.imitation import ImitationAlgorithm
+from sb3_dex.common.training import optimize
 from sb3_dex.demo_learning import DemoSource
 from sb3_dex.estimators import action_distance
 from sb3_dex.normalization import NormalizedInputMixin, StateExtractor, check_extractor
@@ -242,7 +242,7 @@ class BC(ImitationAlgorithm):
                 else data.observations[index]
             )
             loss = action_distance(self.policy.actor(observations), data.actions[index]).mean()
-            self.logger.record_mean("train/bc_loss", optimize(self.policy.optimizer, loss))
+            self.logger.record_mean("train/bc_loss", optimize(self.policy.optimizer, loss).item())
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
 

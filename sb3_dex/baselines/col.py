@@ -9,8 +9,9 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 
-from sb3_dex.baselines.common import optimize
 from sb3_dex.baselines.ddpgbc import DDPGBC
+from sb3_dex.common.ddpg_family import UpdateLoop
+from sb3_dex.common.training import optimize
 from sb3_dex.demo_learning import DemoSource, TargetClip
 from sb3_dex.dex.policies import DEXPolicy
 from sb3_dex.estimators import action_distance
@@ -52,6 +53,7 @@ class CoL(DDPGBC):
     :param trust_demo_file: allow pickle when reading SurRoL-style demo files (only for files you trust)
     :param action_l2: weight of the actor's action penalty ``mean(π(s)²)`` (reference: 1)
     :param target_clip: clip of the critic target (``"auto"``: ``[-1/(1-γ), 0]`` for sparse rewards)
+    :param update_loop: ``"fast"`` or ``"reference"`` (see :class:`~sb3_dex.baselines.DDPGBC`)
     :param stats_window_size: window of the rollout statistics
     :param tensorboard_log: tensorboard log folder
     :param policy_kwargs: policy keyword arguments (see :class:`~sb3_dex.dex.policies.DEXPolicy`)
@@ -88,6 +90,7 @@ class CoL(DDPGBC):
         trust_demo_file: bool = False,
         action_l2: float = 1.0,
         target_clip: TargetClip = "auto",
+        update_loop: UpdateLoop = "fast",
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -122,6 +125,7 @@ class CoL(DDPGBC):
             trust_demo_file=trust_demo_file,
             action_l2=action_l2,
             target_clip=target_clip,
+            update_loop=update_loop,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
             policy_kwargs=policy_kwargs,

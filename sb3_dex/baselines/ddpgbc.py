@@ -7,10 +7,11 @@ from typing import Any, Literal
 import torch as th
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.noise import ActionNoise
-from stable_baselines3.common.type_aliases import GymEnv, PyTorchObs, Schedule
+from stable_baselines3.common.type_aliases import GymEnv, Schedule
 
-from sb3_dex.baselines.common import TrainLog, optimize
 from sb3_dex.baselines.td3 import NormalizedDDPG
+from sb3_dex.common.ddpg_family import Minibatch, UpdateLoop, q_values
+from sb3_dex.common.training import TrainLog
 from sb3_dex.demo_learning import DemoLearningMixin, DemoSource, TargetClip
 from sb3_dex.dex.policies import DEXPolicy
 from sb3_dex.estimators import action_distance
@@ -60,6 +61,8 @@ class DDPGBC(DemoLearningMixin, NormalizedDDPG):
     :param trust_demo_file: allow pickle when reading SurRoL-style demo files (only for files you trust)
     :param action_l2: weight of the actor's action penalty ``mean(π(s)²)`` (reference: 1)
     :param target_clip: clip of the critic target (``"auto"``: ``[-1/(1-γ), 0]`` for sparse rewards)
+    :param update_loop: ``"fast"`` (every minibatch of a ``train()`` call drawn in one go, fused updates) or
+        ``"reference"`` (SB3's calls, one minibatch at a time); see :mod:`sb3_dex.common.ddpg_family`
     :param stats_window_size: window of the rollout statistics
     :param tensorboard_log: tensorboard log folder
     :param policy_kwargs: policy keyword arguments (see :class:`~sb3_dex.dex.policies.DEXPolicy`)
@@ -96,6 +99,7 @@ class DDPGBC(DemoLearningMixin, NormalizedDDPG):
         trust_demo_file: bool = False,
         action_l2: float = 1.0,
         target_clip: TargetClip = "auto",
+        update_loop: UpdateLoop = "fast",
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -122,6 +126,7 @@ class DDPGBC(DemoLearningMixin, NormalizedDDPG):
             n_steps=n_steps,
             action_l2=action_l2,
             target_clip=target_clip,
+            update_loop=update_loop,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
             policy_kwargs=policy_kwargs,
@@ -141,38 +146,45 @@ class DDPGBC(DemoLearningMixin, NormalizedDDPG):
         if _init_setup_model:
             self._setup_model()
 
-    def train(self, gradient_steps: int, batch_size: int = 128) -> None:
-        self._start_training([self.actor.optimizer, self.critic.optimizer])
-        target_clip = self._critic_target_clip()
-        log = TrainLog()
-        for _ in range(gradient_steps):
-            self._n_updates += 1
-            # round 1: the replay batch, plain DDPG
-            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
-            log.add(critic_loss=self._critic_step(replay_data, target_clip))
-            actor_loss, _ = self._actor_loss(replay_data.observations)
-            log.add(actor_loss=optimize(self.actor.optimizer, actor_loss))
-            # round 2: a demo batch, DDPG plus the Q-filtered behaviour cloning
-            demo = self._sample_demo_batch()
-            log.add(demo_critic_loss=self._critic_step(demo, target_clip))
-            actor_loss, actions_pi = self._actor_loss(demo.observations)
-            bc_loss, kept = self._bc_loss(demo.observations, demo.actions, actions_pi)
-            log.add(demo_actor_loss=optimize(self.actor.optimizer, actor_loss + self.bc_weight * bc_loss))
-            log.add(bc_loss=bc_loss.item(), q_filter_kept=kept)
-            self._update_targets()
-        log.record(self.logger, n_updates=self._n_updates)
+    def _draw_minibatches(self, n_batches: int, batch_size: int) -> Minibatch:
+        batch = super()._draw_minibatches(n_batches, batch_size)
+        batch.demo = self._sample_demos(n_batches, self.demo_batch_size, next_actions=False)
+        return batch
 
-    def _bc_loss(self, observations: PyTorchObs, demo_actions: th.Tensor, actions_pi: th.Tensor) -> tuple[th.Tensor, float]:
+    def _gradient_step(self, batch: Minibatch, target_clip: tuple[float, float] | None, log: TrainLog) -> None:
+        # round 1: the replay batch, plain DDPG
+        log.add(critic_loss=self._critic_step(batch.replay, target_clip, log))
+        log.add(actor_loss=self._actor_step(batch.replay))
+        # round 2: the demo batch, DDPG plus the Q-filtered behaviour cloning
+        demo = batch.demo
+        log.add(demo_critic_loss=self._critic_step(demo, target_clip, log))
+
+        def behaviour_cloning(actions_pi: th.Tensor) -> th.Tensor:
+            bc_loss, kept = self._bc_loss(demo.observations, demo.actions, actions_pi)
+            log.add(bc_loss=bc_loss, q_filter_kept=kept)
+            return self.bc_weight * bc_loss
+
+        log.add(demo_actor_loss=self._actor_step(demo, behaviour_cloning))
+        self._update_targets()
+
+    def _bc_loss(
+        self, states: th.Tensor, demo_actions: th.Tensor, actions_pi: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor | float]:
         """``mean(mask · ‖π(s) - a_d‖² / dim_a)`` and the fraction of the batch the mask keeps."""
         distance = action_distance(actions_pi, demo_actions)
         if not self.q_filter:
             return distance.mean(), 1.0
-        mask = self.q_filter_mask(observations, demo_actions, actions_pi.detach())
-        return (mask * distance).mean(), mask.mean().item()
+        mask = self.q_filter_mask(states, demo_actions, actions_pi.detach())
+        return (mask * distance).mean(), mask.mean()
 
-    def q_filter_mask(self, observations: PyTorchObs, demo_actions: th.Tensor, policy_actions: th.Tensor) -> th.Tensor:
-        """1 where the target critic values the demo action at least as much as the policy's, else 0 (shape ``(B,)``)."""
+    def q_filter_mask(self, states: th.Tensor, demo_actions: th.Tensor, policy_actions: th.Tensor) -> th.Tensor:
+        """1 where the target critic values the demo action at least as much as the policy's, else 0 (shape ``(B,)``).
+
+        :param states: the normalised states (the networks' input, ``policy.state(observations)``)
+        :param demo_actions: the demonstrated actions
+        :param policy_actions: the policy's actions
+        """
         with th.no_grad():
-            q_demo = self.critic_target.q1_forward(observations, demo_actions)  # type: ignore[arg-type]
-            q_policy = self.critic_target.q1_forward(observations, policy_actions)  # type: ignore[arg-type]
+            q_demo = q_values(self.critic_target, states, demo_actions, first_only=True)[0]
+            q_policy = q_values(self.critic_target, states, policy_actions, first_only=True)[0]
         return (q_demo >= q_policy).float().squeeze(1)

@@ -14,7 +14,7 @@ from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.sac.sac import SAC
 from torch.nn import functional as F
 
-from sb3_dex.baselines.common import TrainLog, optimize
+from sb3_dex.common.training import TrainLog, optimize
 from sb3_dex.demo_learning import NormalizedOffPolicyMixin
 from sb3_dex.dex.policies import NormalizedSACPolicy
 

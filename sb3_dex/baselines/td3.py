@@ -8,27 +8,25 @@ import torch as th
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, PyTorchObs, Schedule
-from stable_baselines3.common.utils import polyak_update
-from stable_baselines3.td3.td3 import TD3
-from torch.nn import functional as F
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 
-from sb3_dex.baselines.common import TrainLog, exploration_noise, optimize
-from sb3_dex.demo_learning import NormalizedOffPolicyMixin, TargetClip
+from sb3_dex.common.ddpg_family import DDPGFamily, UpdateLoop
+from sb3_dex.demo_learning import TargetClip
 from sb3_dex.dex.policies import DEXPolicy
 
 SelfNormalizedTD3 = TypeVar("SelfNormalizedTD3", bound="NormalizedTD3")
 
 
-class NormalizedTD3(NormalizedOffPolicyMixin, TD3):
+class NormalizedTD3(DDPGFamily):
     """
     TD3 (+ HER on goal envs) whose networks read the normalised ``observation ‖ desired_goal`` state.
     Paper: Fujimoto et al., "Addressing Function Approximation Error in Actor-Critic Methods", ICML 2018.
 
-    The update is SB3's ``TD3.train`` step for step (tested bit for bit against it), plus two options of the DEX
-    reference's DDPG, both off by default: an action penalty ``action_l2 · mean(π(s)²)`` in the actor loss and a clip
-    of the critic target. The normaliser is the one DEX uses (:class:`~sb3_dex.dex.policies.DEXPolicy`), with the
-    same statistics (every stored transition, once per ``train``), so that the comparison with DEX is fair.
+    The update is SB3's ``TD3.train`` step for step (with ``update_loop="reference"`` bit for bit, tested), plus two
+    options of the DEX reference's DDPG, both off by default: an action penalty ``action_l2 · mean(π(s)²)`` in the
+    actor loss and a clip of the critic target. The normaliser is the one DEX uses
+    (:class:`~sb3_dex.dex.policies.DEXPolicy`), with the same statistics (every stored transition, once per ``train``),
+    so that the comparison with DEX is fair.
     Goal envs get a :class:`~stable_baselines3.HerReplayBuffer` (future, k = 4) unless told otherwise.
 
     :param policy: policy class or alias (``"MultiInputPolicy"`` for goal envs, ``"MlpPolicy"``)
@@ -52,6 +50,9 @@ class NormalizedTD3(NormalizedOffPolicyMixin, TD3):
     :param action_l2: weight of the actor's action penalty ``mean(π(s)²)`` (the DEX reference's DDPG: 1)
     :param target_clip: clip of the critic target: ``"auto"`` uses ``[-1/(1-γ), 0]`` when all rewards seen before the
         first update are sparse in {-1, 0}, and no clip otherwise; a ``(low, high)`` pair; or ``None``
+    :param update_loop: ``"fast"``: every minibatch of a ``train()`` call drawn in one go, fused optimiser and target
+        updates; ``"reference"``: SB3's own sampling and update calls, bit for bit (see
+        :mod:`sb3_dex.common.ddpg_family`)
     :param stats_window_size: window of the rollout statistics
     :param tensorboard_log: tensorboard log folder
     :param policy_kwargs: policy keyword arguments (see :class:`~sb3_dex.dex.policies.DEXPolicy`; two critics unless
@@ -90,6 +91,7 @@ class NormalizedTD3(NormalizedOffPolicyMixin, TD3):
         target_noise_clip: float = 0.5,
         action_l2: float = 0.0,
         target_clip: TargetClip = None,
+        update_loop: UpdateLoop = "fast",
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -126,59 +128,9 @@ class NormalizedTD3(NormalizedOffPolicyMixin, TD3):
             _init_setup_model=False,
         )
         self._init_normalized(target_clip, device)
-        self.action_noise = exploration_noise(action_noise, getattr(self, "action_space", None))
-        if action_l2 < 0:
-            raise ValueError(f"action_l2 must be >= 0, got {action_l2}")
-        self.action_l2 = action_l2
-        # TD3's twin critics unless asked otherwise (a new dict: the caller's is not modified)
-        self.policy_kwargs = {"n_critics": 2, **self.policy_kwargs}
+        self._init_update(action_noise, action_l2, update_loop)
         if _init_setup_model:
             self._setup_model()
-
-    def train(self, gradient_steps: int, batch_size: int = 128) -> None:
-        self._start_training([self.actor.optimizer, self.critic.optimizer])
-        target_clip = self._critic_target_clip()
-        log = TrainLog()
-        for _ in range(gradient_steps):
-            self._n_updates += 1
-            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
-            log.add(critic_loss=self._critic_step(replay_data, target_clip))
-            if self._n_updates % self.policy_delay == 0:
-                actor_loss, _ = self._actor_loss(replay_data.observations)
-                log.add(actor_loss=optimize(self.actor.optimizer, actor_loss))
-                self._update_targets()
-        log.record(self.logger, n_updates=self._n_updates)
-
-    # ------------------------------------------------------------------------------------- update steps
-    def _critic_step(self, data: Any, target_clip: tuple[float, float] | None) -> float:
-        """One critic update on a batch towards the TD3 target ``r + γ·min Q'(s', π'(s') + ε)`` (clipped if asked)."""
-        discounts = data.discounts if data.discounts is not None else self.gamma
-        with th.no_grad():
-            noise = data.actions.clone().data.normal_(0, self.target_policy_noise)
-            noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
-            next_actions = (self.actor_target(data.next_observations) + noise).clamp(-1, 1)
-            next_q_values = th.cat(self.critic_target(data.next_observations, next_actions), dim=1)
-            next_q_values, _ = th.min(next_q_values, dim=1, keepdim=True)
-            target_q_values = data.rewards + (1 - data.dones) * discounts * next_q_values
-            if target_clip is not None:
-                target_q_values = target_q_values.clamp(*target_clip)
-        current_q_values = self.critic(data.observations, data.actions)
-        critic_loss = sum(F.mse_loss(current_q, target_q_values) for current_q in current_q_values)
-        return optimize(self.critic.optimizer, critic_loss)  # type: ignore[arg-type]
-
-    def _actor_loss(self, observations: PyTorchObs) -> tuple[th.Tensor, th.Tensor]:
-        """``-mean Q(s, π(s)) + action_l2 · mean(π(s)²)``, and the actions ``π(s)`` (for extra terms)."""
-        actions_pi = self.actor(observations)
-        actor_loss = -self.critic.q1_forward(observations, actions_pi).mean()  # type: ignore[arg-type]
-        if self.action_l2 > 0:
-            actor_loss = actor_loss + self.action_l2 * actions_pi.pow(2).mean()
-        return actor_loss, actions_pi
-
-    def _update_targets(self) -> None:
-        polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
-        polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
-        polyak_update(self.critic_batch_norm_stats, self.critic_batch_norm_stats_target, 1.0)
-        polyak_update(self.actor_batch_norm_stats, self.actor_batch_norm_stats_target, 1.0)
 
     def learn(
         self: SelfNormalizedTD3,
@@ -228,6 +180,7 @@ class NormalizedDDPG(NormalizedTD3):
     :param action_l2: weight of the actor's action penalty ``mean(π(s)²)`` (reference: 1)
     :param target_clip: clip of the critic target (``"auto"``: ``[-1/(1-γ), 0]`` for sparse rewards, see
         :class:`NormalizedTD3`)
+    :param update_loop: ``"fast"`` or ``"reference"`` (SB3's DDPG bit for bit, see :class:`NormalizedTD3`)
     :param stats_window_size: window of the rollout statistics
     :param tensorboard_log: tensorboard log folder
     :param policy_kwargs: policy keyword arguments (see :class:`~sb3_dex.dex.policies.DEXPolicy`)
@@ -238,6 +191,7 @@ class NormalizedDDPG(NormalizedTD3):
     """
 
     zoo_name: ClassVar[str | None] = "ddpg_norm"
+    default_n_critics: ClassVar[int] = 1
 
     def __init__(
         self,
@@ -258,6 +212,7 @@ class NormalizedDDPG(NormalizedTD3):
         n_steps: int = 1,
         action_l2: float = 1.0,
         target_clip: TargetClip = "auto",
+        update_loop: UpdateLoop = "fast",
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -288,9 +243,10 @@ class NormalizedDDPG(NormalizedTD3):
             target_noise_clip=0.0,
             action_l2=action_l2,
             target_clip=target_clip,
+            update_loop=update_loop,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
-            policy_kwargs={"n_critics": 1, **(policy_kwargs or {})},
+            policy_kwargs=policy_kwargs,
             verbose=verbose,
             seed=seed,
             device=device,

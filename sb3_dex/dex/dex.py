@@ -7,24 +7,22 @@ from typing import Any, ClassVar, Literal, TypeVar
 import numpy as np
 import torch as th
 from stable_baselines3.common.buffers import ReplayBuffer
-from stable_baselines3.common.noise import ActionNoise, NormalActionNoise
+from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.utils import polyak_update
-from stable_baselines3.td3.td3 import TD3
-from torch.nn import functional as F
 
-from sb3_dex.buffers import DemoHerReplayBuffer, DemoReplayBuffer, DemoSamples
+from sb3_dex.buffers import DemoHerReplayBuffer, DemoReplayBuffer
+from sb3_dex.common.ddpg_family import ActorTerm, DDPGFamily, Minibatch, TargetTerm, UpdateLoop
+from sb3_dex.common.training import TrainLog
 from sb3_dex.demo_learning import DemoLearningMixin, DemoSource, TargetClip
 from sb3_dex.dex.policies import DEXPolicy, MlpPolicy, MultiInputPolicy
 from sb3_dex.estimators import BCExpert, ExpertEstimator, KNNExpert, action_distance
 
 SelfDEX = TypeVar("SelfDEX", bound="DEX")
-Support = tuple[th.Tensor, th.Tensor] | tuple[None, None]
 Guidance = Literal["both", "actor", "none"]
 
 
-class DEX(DemoLearningMixin, TD3):
+class DEX(DemoLearningMixin, DDPGFamily):
     """
     DEX: Demonstration-guided EXploration (DDPG + HER guided by an estimated expert action).
     Paper: Huang et al., "Demonstration-Guided Reinforcement Learning with Efficient Exploration for Task Automation
@@ -76,6 +74,9 @@ class DEX(DemoLearningMixin, TD3):
     :param target_clip: clip of the critic target: ``"auto"`` uses ``[-5/(1-γ), 0]`` when all rewards seen before the
         first update (demos included) are sparse in {-1, 0}, and no clip otherwise; a ``(low, high)`` pair; or ``None``
     :param bc_kwargs: options of the BC estimator (``net_arch``, ``learning_rate``, ``pretrain_steps``, ``online``)
+    :param update_loop: ``"fast"``: every minibatch, demo batch and kNN estimate of a ``train()`` call drawn in one go,
+        fused optimiser and target updates; ``"reference"``: one minibatch at a time with SB3's own calls, so that
+        with α = 0 DEX is SB3's TD3 + HER bit for bit (see :mod:`sb3_dex.common.ddpg_family`)
     :param stats_window_size: window of the rollout statistics
     :param tensorboard_log: tensorboard log folder
     :param policy_kwargs: policy keyword arguments (see :class:`~sb3_dex.dex.policies.DEXPolicy`)
@@ -91,6 +92,8 @@ class DEX(DemoLearningMixin, TD3):
     }
     #: the reference clips DEX's critic target to [-5 / (1 - γ), 0]: the guidance penalty lowers it below the returns
     target_bound = 5.0
+    #: DDPG's single critic unless ``policy_kwargs`` says otherwise
+    default_n_critics = 1
     policy: DEXPolicy
     replay_buffer: DemoHerReplayBuffer | DemoReplayBuffer  # type: ignore[assignment]
 
@@ -128,6 +131,7 @@ class DEX(DemoLearningMixin, TD3):
         action_l2: float = 1.0,
         target_clip: TargetClip = "auto",
         bc_kwargs: dict[str, Any] | None = None,
+        update_loop: UpdateLoop = "fast",
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -164,23 +168,16 @@ class DEX(DemoLearningMixin, TD3):
             _init_setup_model=False,
         )
         self._init_demo_learning(demonstrations, n_demos, demo_seed, demo_cache_dir, trust_demo_file, target_clip, device)
-        if action_noise == "auto" and getattr(self, "action_space", None) is not None:
-            action_dim = int(np.prod(self.action_space.shape))  # type: ignore[arg-type]
-            action_noise = NormalActionNoise(np.zeros(action_dim), 0.1 * np.ones(action_dim))
-        self.action_noise = action_noise if isinstance(action_noise, ActionNoise) else None
+        self._init_update(action_noise, action_l2, update_loop)
         self.alpha = alpha
         self.guidance = guidance
         self.expert_estimator = expert_estimator
         self.k = k
         self.knn_support = knn_support
         self.demo_batch_size = demo_batch_size
-        self.action_l2 = action_l2
         self.bc_kwargs = dict(bc_kwargs or {})
         self._bc_pretrained = False
         self._check_hyperparameters()
-        # DDPG-style single critic unless asked otherwise (set here, not in YAML: the zoo's Optuna converter
-        # replaces policy_kwargs wholesale)
-        self.policy_kwargs.setdefault("n_critics", 1)
         if _init_setup_model:
             self._setup_model()
 
@@ -203,8 +200,6 @@ class DEX(DemoLearningMixin, TD3):
                 raise TypeError("expert_estimator must be 'knn', 'bc' or an object with `uses_support` and `estimate()`")
         elif self.expert_estimator not in ("knn", "bc"):
             raise ValueError(f"expert_estimator must be 'knn', 'bc' or an ExpertEstimator, got {self.expert_estimator!r}")
-        if self.action_l2 < 0:
-            raise ValueError(f"action_l2 must be >= 0, got {self.action_l2}")
 
     @staticmethod
     def _validated_alpha(value: Any) -> float:
@@ -226,20 +221,95 @@ class DEX(DemoLearningMixin, TD3):
         else:
             self.expert = self.expert_estimator
 
-    # ------------------------------------------------------------------------------------------ training
+    # ----------------------------------------------------------------------- the DEX update (paper, Eq. 3-5)
+    def train(self, gradient_steps: int, batch_size: int = 128) -> None:
+        """DDPG + HER's update (:class:`~sb3_dex.common.ddpg_family.DDPGFamily`) with the two guidance terms below."""
+        self._update_normalizer()
+        if isinstance(self.expert, BCExpert) and not self._bc_pretrained:
+            self._pretrain_bc()
+        super().train(gradient_steps, batch_size)
+        self.logger.record("train/alpha", self._current_alpha())
+
+    def _target_term(self, batch: Minibatch) -> TargetTerm | None:
+        """Eq. 3, the critic target: ``y = r + γ·Q'(s', π'(s')) - α·d(π'(s'), π̂ᵉ(s'))``."""
+        if not (self._guided() and self.guidance == "both"):
+            return None
+        alpha, expert_next = self._current_alpha(), batch.expert_next
+        return lambda next_actions: alpha * action_distance(next_actions, expert_next).unsqueeze(1)
+
+    def _actor_term(self, batch: Minibatch, log: TrainLog) -> ActorTerm | None:
+        """Eq. 4, the actor loss: ``L_π = -Q(s, π(s)) + α·d(π(s), π̂ᵉ(s))``."""
+        if not self._guided():
+            return None
+        alpha, expert = self._current_alpha(), batch.expert
+
+        def guidance(actions_pi: th.Tensor) -> th.Tensor:
+            distance = action_distance(actions_pi, expert).mean()
+            log.add(guidance_distance=distance)
+            return alpha * distance
+
+        return guidance
+
+    def _draw_minibatches(self, n_batches: int, batch_size: int) -> Minibatch:
+        """The replay batches, the demo batches that are the kNN support sets (the reference's ``her_seq`` sampler:
+        ``(s_d, a_d)`` for the actor term, ``(s'_d, a'_d)`` for the target), and Eq. 5's ``π̂ᵉ(s)``, ``π̂ᵉ(s')`` at
+        the replay states, all at once (an online BC estimate changes every step: it is made in the step)."""
+        batch = super()._draw_minibatches(n_batches, batch_size)
+        if not self._guided():
+            # with α = 0 no demo batch is drawn at all, so DEX reduces to TD3 + HER exactly (same random stream)
+            return batch
+        if self.expert.uses_support or self._trains_bc_online():
+            batch.demo = self._sample_demos(n_batches, self.demo_batch_size, next_actions=True)
+        if not self._trains_bc_online():
+            batch.expert, batch.expert_next = self._estimate(batch)
+        return batch
+
+    def _gradient_step(self, batch: Minibatch, target_clip: tuple[float, float] | None, log: TrainLog) -> None:
+        if self._trains_bc_online():
+            log.add(bc_loss=self.expert.train_step(batch.demo.observations, batch.demo.actions))
+            batch.expert, batch.expert_next = self._estimate(batch)
+        super()._gradient_step(batch, target_clip, log)
+
+    def _estimate(self, batch: Minibatch) -> tuple[th.Tensor, th.Tensor]:
+        """``π̂ᵉ`` at the replay states and next states of ``batch``, each minibatch against its own support set."""
+        states, next_states = batch.replay.observations, batch.replay.next_observations
+        with th.no_grad():
+            if not self.expert.uses_support:
+                return self.expert.estimate(states, None, None), self.expert.estimate(next_states, None, None)
+            if self.knn_support == "all":
+                support, n = self._as_states(self.replay_buffer.demo_transitions(env=self._vec_normalize_env)), 1
+            else:
+                support, n = batch.demo, batch.n_batches
+            support_states = support.observations.unflatten(0, (n, -1))
+            support_next = support.next_observations.unflatten(0, (n, -1))
+            queries = th.stack((states, next_states)).unflatten(1, (batch.n_batches, -1))  # (2, n_batches, B, D)
+            keys = th.stack((support_states, support_next))  # (2, n, M, D)
+            values = th.stack((support.actions, support.next_actions)).unflatten(1, (n, -1))
+            expert, expert_next = self._estimate_batched(queries, keys, values).flatten(1, 2)
+        return expert, expert_next
+
+    def _estimate_batched(self, states: th.Tensor, support_states: th.Tensor, support_actions: th.Tensor) -> th.Tensor:
+        """The estimator over leading batch axes (kNN in one call; other estimators one support set at a time)."""
+        if isinstance(self.expert, KNNExpert):
+            return self.expert.estimate(states, support_states, support_actions)
+        leading = states.shape[:-2]
+        queries = zip(
+            states.flatten(0, -3),
+            support_states.expand(*leading, *support_states.shape[-2:]).flatten(0, -3),
+            support_actions.expand(*leading, *support_actions.shape[-2:]).flatten(0, -3),
+            strict=True,
+        )
+        return th.stack([self.expert.estimate(*query) for query in queries]).unflatten(0, leading)
+
+    def _guided(self) -> bool:
+        return self._current_alpha() > 0 and self.guidance != "none"
+
+    def _trains_bc_online(self) -> bool:
+        return self._guided() and isinstance(self.expert, BCExpert) and self.expert.online
+
     def _current_alpha(self) -> float:
         value = self.alpha(self._current_progress_remaining) if callable(self.alpha) else self.alpha
         return self._validated_alpha(value)
-
-    def _support(self, demo: DemoSamples) -> tuple[Support, Support]:
-        """Estimator support sets in network-input space: (s_d, a_d) for the actor term, (s'_d, a'_d) for the target."""
-        if self.knn_support == "all":
-            demo = self.replay_buffer.demo_transitions(env=self._vec_normalize_env)
-        with th.no_grad():
-            return (
-                (self.policy.state(demo.observations), demo.actions),
-                (self.policy.state(demo.next_observations), demo.next_actions),
-            )
 
     def _pretrain_bc(self) -> None:
         losses = []
@@ -249,94 +319,8 @@ class DEX(DemoLearningMixin, TD3):
                 states = self.policy.state(demo.observations)
             losses.append(self.expert.train_step(states, demo.actions))
         if losses:
-            self.logger.record("train/bc_pretrain_loss", losses[-1])
+            self.logger.record("train/bc_pretrain_loss", losses[-1].item())
         self._bc_pretrained = True
-
-    def train(self, gradient_steps: int, batch_size: int = 128) -> None:
-        self.policy.set_training_mode(True)
-        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
-        self._update_normalizer()
-        target_clip = self._critic_target_clip()
-        is_bc = isinstance(self.expert, BCExpert)
-        if is_bc and not self._bc_pretrained:
-            self._pretrain_bc()
-        alpha = self._current_alpha()
-        # with α = 0 no demo batch is drawn at all, so DEX reduces to TD3 + HER exactly (same random stream)
-        guided = alpha > 0 and self.guidance != "none"
-        draw_demos = guided and (self.expert.uses_support or (is_bc and self.expert.online))
-        no_support: Support = (None, None)
-
-        actor_losses, critic_losses, distances, bc_losses, targets = [], [], [], [], []
-        for _ in range(gradient_steps):
-            self._n_updates += 1
-            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[arg-type]
-            discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
-            support, next_support = no_support, no_support
-            if draw_demos:
-                demo = self.replay_buffer.sample_demos(self.demo_batch_size, env=self._vec_normalize_env)
-                support, next_support = self._support(demo)
-                if is_bc and self.expert.online:
-                    bc_losses.append(self.expert.train_step(support[0], demo.actions))
-
-            with th.no_grad():
-                noise = replay_data.actions.clone().data.normal_(0, self.target_policy_noise)
-                noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
-                next_actions = (self.actor_target(replay_data.next_observations) + noise).clamp(-1, 1)
-                next_q_values = th.cat(self.critic_target(replay_data.next_observations, next_actions), dim=1)
-                next_q_values, _ = th.min(next_q_values, dim=1, keepdim=True)
-                target_q_values = replay_data.rewards + (1 - replay_data.dones) * discounts * next_q_values
-                # ---- DEX guidance 1/2, critic target: y -= α·d(π'(s'), π̂ᵉ(s')), π̂ᵉ regressed on the demos' (s'_d, a'_d)
-                if guided and self.guidance == "both":
-                    expert_next = self.expert.estimate(self.policy.state(replay_data.next_observations), *next_support)
-                    target_q_values = target_q_values - alpha * action_distance(next_actions, expert_next).unsqueeze(1)
-                if target_clip is not None:
-                    target_q_values = target_q_values.clamp(*target_clip)
-                targets.append(target_q_values)
-
-            current_q_values = self.critic(replay_data.observations, replay_data.actions)
-            critic_loss = sum(F.mse_loss(current_q, target_q_values) for current_q in current_q_values)
-            assert isinstance(critic_loss, th.Tensor)
-            critic_losses.append(critic_loss.item())
-            self.critic.optimizer.zero_grad()
-            critic_loss.backward()
-            self.critic.optimizer.step()
-
-            if self._n_updates % self.policy_delay == 0:
-                actions_pi = self.actor(replay_data.observations)
-                actor_loss = -self.critic.q1_forward(replay_data.observations, actions_pi).mean()  # type: ignore[arg-type]
-                # ---- DEX guidance 2/2, actor loss: L_π += α·d(π(s), π̂ᵉ(s)), π̂ᵉ regressed on the demos' (s_d, a_d)
-                if guided:
-                    with th.no_grad():
-                        expert_now = self.expert.estimate(self.policy.state(replay_data.observations), *support)
-                    distance = action_distance(actions_pi, expert_now).mean()
-                    actor_loss = actor_loss + alpha * distance
-                    distances.append(distance.item())
-                if self.action_l2 > 0:
-                    actor_loss = actor_loss + self.action_l2 * actions_pi.pow(2).mean()
-                actor_losses.append(actor_loss.item())
-                self.actor.optimizer.zero_grad()
-                actor_loss.backward()
-                self.actor.optimizer.step()
-
-                polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
-                polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
-                polyak_update(self.critic_batch_norm_stats, self.critic_batch_norm_stats_target, 1.0)
-                polyak_update(self.actor_batch_norm_stats, self.actor_batch_norm_stats_target, 1.0)
-
-        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        self.logger.record("train/alpha", alpha)
-        if actor_losses:
-            self.logger.record("train/actor_loss", np.mean(actor_losses))
-        self.logger.record("train/critic_loss", np.mean(critic_losses))
-        if distances:
-            self.logger.record("train/guidance_distance", np.mean(distances))
-        if bc_losses:
-            self.logger.record("train/bc_loss", np.mean(bc_losses))
-        if targets:
-            all_targets = th.cat(targets)
-            self.logger.record("train/target_q_mean", all_targets.mean().item())
-            self.logger.record("train/target_q_min", all_targets.min().item())
-            self.logger.record("train/target_q_max", all_targets.max().item())
 
     def learn(
         self: SelfDEX,

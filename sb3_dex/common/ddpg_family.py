@@ -1,0 +1,276 @@
+"""The one update loop of DEX and the DDPG family (DDPG/TD3 + HER, DDPGBC, CoL, DEX-AC/RA/BC).
+
+A gradient step is SB3's TD3 step: a critic step towards ``r + γ·min Q'(s', π'(s') + ε)``, and every
+``policy_delay`` steps an actor step on ``-Q(s, π(s))`` and a soft update of the targets. Methods add their terms
+through two hooks, :meth:`DDPGFamily._target_term` (subtracted from the critic target) and
+:meth:`DDPGFamily._actor_term` (added to the actor loss), and draw what those terms need (demo batches, expert
+estimates) in :meth:`DDPGFamily._draw_minibatches`.
+
+The networks read the normalised state, computed once per minibatch (the policy's normaliser is their only
+features extractor). Two loops run the same steps:
+
+* ``update_loop="fast"`` (default) draws every minibatch of a ``train()`` call in one go (one index draw, one HER
+  relabelling, one ``compute_reward``, one normalisation, one expert estimate), uses the fused Adam kernel and one
+  fused Polyak update, skips target-policy noise that its clip sets to zero, reads no value back from the device
+  inside the loop, and picks exploration actions without SB3's ``predict`` (see
+  :meth:`DDPGFamily._sample_action`). Each minibatch has the distribution SB3 would draw it from, but the random
+  stream differs.
+* ``update_loop="reference"`` draws each minibatch when its step comes, with SB3's own sampling calls, optimiser
+  settings and Polyak update: with the same seed and no extra terms it reproduces SB3's TD3/DDPG + HER bit for bit.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, replace
+from typing import Any, ClassVar, Literal
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.noise import ActionNoise
+from stable_baselines3.common.policies import ContinuousCritic
+from stable_baselines3.common.utils import polyak_update
+from stable_baselines3.td3.td3 import TD3
+from torch.nn import functional as F
+from torch.utils._foreach_utils import _get_fused_kernels_supported_devices
+
+from sb3_dex.buffers import Samples, sample_minibatches, take_rows
+from sb3_dex.common.training import TrainLog, exploration_noise, optimize
+from sb3_dex.demo_learning import NormalizedOffPolicyMixin
+
+UpdateLoop = Literal["fast", "reference"]
+#: maps the target actions π'(s') to what is subtracted from the critic target, shape ``(B, 1)``
+TargetTerm = Callable[[th.Tensor], th.Tensor]
+#: maps the actions π(s) to what is added to the actor loss, a scalar
+ActorTerm = Callable[[th.Tensor], th.Tensor]
+
+
+@dataclass
+class Minibatch:
+    """The data of ``n_batches`` gradient steps, stacked along the rows (minibatch ``i``: its ``i``-th slice).
+
+    :param n_batches: number of gradient steps the rows are for
+    :param replay: the replay batch (agent transitions, and the demos when they count as replay data)
+    :param demo: a demo batch (DEX: the kNN support set; DDPGBC: its second round), if the method draws one
+    :param expert: the estimated expert action ``π̂ᵉ(s)`` at the replay states
+    :param expert_next: the estimated expert action ``π̂ᵉ(s')`` at the replay next states
+    """
+
+    n_batches: int
+    replay: Samples
+    demo: Any = None
+    expert: th.Tensor | None = None
+    expert_next: th.Tensor | None = None
+
+    def step(self, index: int) -> Minibatch:
+        """The minibatch of gradient step ``index``."""
+        fields: dict[str, Any] = {"n_batches": 1}
+        for name in ("replay", "demo", "expert", "expert_next"):
+            value = getattr(self, name)
+            if value is not None:
+                rows = len(value.actions if hasattr(value, "actions") else value) // self.n_batches
+                piece = slice(index * rows, (index + 1) * rows)
+                fields[name] = take_rows(value, piece) if hasattr(value, "actions") else value[piece]
+        return replace(self, **fields)
+
+
+class DDPGFamily(NormalizedOffPolicyMixin, TD3):
+    """SB3's TD3 with the policy's observation normaliser, the reference's action penalty and target clip, and the
+    hooks through which DEX and the demo-learning baselines add their terms (see the module docstring).
+
+    A subclass's ``__init__`` calls :meth:`_init_update` after the SB3 constructor and before ``_setup_model``.
+    """
+
+    #: critics unless ``policy_kwargs`` says otherwise (TD3: twin critics; DDPG and DEX: one)
+    default_n_critics: ClassVar[int] = 2
+    action_l2: float
+    update_loop: UpdateLoop
+    action_space: spaces.Space
+
+    def _init_update(self, action_noise: ActionNoise | Literal["auto"] | None, action_l2: float, update_loop: str) -> None:
+        if not action_l2 >= 0:
+            raise ValueError(f"action_l2 must be a number >= 0, got {action_l2!r}")
+        if update_loop not in ("fast", "reference"):
+            raise ValueError(f"update_loop must be 'fast' or 'reference', got {update_loop!r}")
+        self.action_noise = exploration_noise(action_noise, getattr(self, "action_space", None))
+        self.action_l2 = action_l2
+        self.update_loop = update_loop  # type: ignore[assignment]
+
+    def _setup_model(self) -> None:
+        # set here rather than in the zoo's YAML: its Optuna converter replaces policy_kwargs wholesale (a new dict:
+        # the caller's is not modified)
+        self.policy_kwargs = {"n_critics": self.default_n_critics, **self.policy_kwargs}
+        super()._setup_model()
+        # listed once: walking the modules for them at every soft update costs more than the update itself
+        self._online_parameters = [*self.critic.parameters(), *self.actor.parameters()]
+        self._target_parameters = [*self.critic_target.parameters(), *self.actor_target.parameters()]
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_online_parameters", "_target_parameters"]
+
+    def train(self, gradient_steps: int, batch_size: int = 128) -> None:
+        self._start_training([self.actor.optimizer, self.critic.optimizer])
+        if self.update_loop == "fast":
+            self._use_fused_optimizers()
+        target_clip = self._critic_target_clip()
+        log = TrainLog()
+        for batch in self._minibatches(gradient_steps, batch_size):
+            self._n_updates += 1
+            self._gradient_step(batch, target_clip, log)
+        log.record(self.logger, n_updates=self._n_updates)
+
+    def _gradient_step(self, batch: Minibatch, target_clip: tuple[float, float] | None, log: TrainLog) -> None:
+        """One TD3 step on ``batch``: the critic, then (every ``policy_delay`` steps) the actor and the targets."""
+        log.add(critic_loss=self._critic_step(batch.replay, target_clip, log, self._target_term(batch)))
+        if self._n_updates % self.policy_delay == 0:
+            log.add(actor_loss=self._actor_step(batch.replay, self._actor_term(batch, log)))
+            self._update_targets()
+
+    # ------------------------------------------------------------------------------ hooks for the methods
+    def _draw_minibatches(self, n_batches: int, batch_size: int) -> Minibatch:
+        """The data of ``n_batches`` gradient steps (a method that needs more than the replay batch adds it here)."""
+        return Minibatch(n_batches, self._as_states(self._sample_replay(n_batches, batch_size)))
+
+    def _target_term(self, batch: Minibatch) -> TargetTerm | None:
+        """What the method subtracts from the critic target of ``batch``; None: nothing."""
+        return None
+
+    def _actor_term(self, batch: Minibatch, log: TrainLog) -> ActorTerm | None:
+        """What the method adds to the actor loss of ``batch``; None: nothing."""
+        return None
+
+    # ------------------------------------------------------------------------------------- update steps
+    def _critic_step(
+        self, data: Any, target_clip: tuple[float, float] | None, log: TrainLog, term: TargetTerm | None = None
+    ) -> th.Tensor:
+        """One critic update towards ``r + γ·min Q'(s', π'(s') + ε) - term(π'(s') + ε)``, clipped if asked."""
+        discounts = data.discounts if data.discounts is not None else self.gamma
+        with th.no_grad():
+            next_actions = self._target_actions(data)
+            next_q_values = th.cat(q_values(self.critic_target, data.next_observations, next_actions), dim=1)
+            next_q_values, _ = th.min(next_q_values, dim=1, keepdim=True)
+            target_q_values = data.rewards + (1 - data.dones) * discounts * next_q_values
+            if term is not None:
+                target_q_values = target_q_values - term(next_actions)
+            if target_clip is not None:
+                target_q_values = target_q_values.clamp(*target_clip)
+            log.add(target_q_mean=target_q_values.mean())
+            log.add_range(target_q=target_q_values)
+        current_q_values = q_values(self.critic, data.observations, data.actions)
+        critic_loss = sum(F.mse_loss(current_q, target_q_values) for current_q in current_q_values)
+        return optimize(self.critic.optimizer, critic_loss)  # type: ignore[arg-type]
+
+    def _target_actions(self, data: Any) -> th.Tensor:
+        """``π'(s') + ε`` with TD3's clipped smoothing noise ε, in [-1, 1]."""
+        noise_is_zero = self.target_policy_noise == 0 or self.target_noise_clip == 0
+        if self.update_loop == "fast" and noise_is_zero:
+            return self.actor_target.mu(data.next_observations).clamp(-1, 1)
+        # drawn even when clipped to zero: SB3 does, and the reference loop keeps its random stream
+        noise = data.actions.clone().data.normal_(0, self.target_policy_noise)
+        noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
+        return (self.actor_target.mu(data.next_observations) + noise).clamp(-1, 1)
+
+    def _actor_step(self, data: Any, term: ActorTerm | None = None) -> th.Tensor:
+        """One actor update on :meth:`_actor_loss` plus ``term(π(s))``."""
+        actor_loss, actions_pi = self._actor_loss(data.observations)
+        if term is not None:
+            actor_loss = actor_loss + term(actions_pi)
+        return optimize(self.actor.optimizer, actor_loss)
+
+    def _actor_loss(self, states: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """``-mean Q(s, π(s)) + action_l2 · mean(π(s)²)`` at the (normalised) ``states``, and the actions ``π(s)``."""
+        actions_pi = self.actor.mu(states)
+        actor_loss = -q_values(self.critic, states, actions_pi, first_only=True)[0].mean()
+        if self.action_l2 > 0:
+            actor_loss = actor_loss + self.action_l2 * actions_pi.pow(2).mean()
+        return actor_loss, actions_pi
+
+    def _update_targets(self) -> None:
+        if self.update_loop == "reference":
+            polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+            polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
+        else:
+            with th.no_grad():
+                th._foreach_lerp_(self._target_parameters, self._online_parameters, self.tau)
+        polyak_update(self.critic_batch_norm_stats, self.critic_batch_norm_stats_target, 1.0)
+        polyak_update(self.actor_batch_norm_stats, self.actor_batch_norm_stats_target, 1.0)
+
+    # --------------------------------------------------------------------------------------------- acting
+    def _sample_action(
+        self, learning_starts: int, action_noise: ActionNoise | None = None, n_envs: int = 1
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """SB3's exploration action (the actor's action plus noise, clipped) without ``predict``'s per-step costs: it
+        walks every module to set evaluation mode and deep-copies the observation at each env step, and it unscales
+        the actor's output only for this method to scale it back."""
+        warm_up = self.num_timesteps < learning_starts
+        if self.update_loop == "reference" or warm_up or not isinstance(self.action_space, spaces.Box):
+            return super()._sample_action(learning_starts, action_noise, n_envs)
+        if self.policy.training:
+            self.policy.set_training_mode(False)
+        observations = self._last_obs
+        with th.no_grad():
+            if isinstance(observations, dict):
+                obs_tensor: Any = {key: th.as_tensor(value, device=self.device) for key, value in observations.items()}
+            else:
+                obs_tensor = th.as_tensor(observations, device=self.device)
+            scaled_action = self.actor(obs_tensor).cpu().numpy()
+        if action_noise is not None:
+            scaled_action = np.clip(scaled_action + action_noise(), -1, 1)
+        return self.policy.unscale_action(scaled_action), scaled_action
+
+    # ------------------------------------------------------------------------------------------ sampling
+    def _minibatches(self, gradient_steps: int, batch_size: int) -> Iterator[Minibatch]:
+        """The minibatch of each gradient step: all drawn in one go (fast), or one at a time as SB3 draws them."""
+        if self.update_loop == "fast":
+            drawn = self._draw_minibatches(gradient_steps, batch_size)
+            for index in range(gradient_steps):
+                yield drawn.step(index)
+        else:
+            for _ in range(gradient_steps):
+                yield self._draw_minibatches(1, batch_size)
+
+    def _sample_replay(self, n_batches: int, batch_size: int) -> Samples:
+        assert self.replay_buffer is not None
+        if self.update_loop == "reference":
+            return self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[return-value]
+        return sample_minibatches(self.replay_buffer, n_batches, batch_size, self._vec_normalize_env)
+
+    def _sample_demos(self, n_batches: int, batch_size: int, next_actions: bool) -> Any:
+        """Demo minibatches, HER-relabelled like agent data (with the next demo actions if ``next_actions``)."""
+        buffer: Any = self.replay_buffer
+        if self.update_loop == "reference":
+            demos = buffer.sample_demos(batch_size, env=self._vec_normalize_env, next_actions=next_actions)
+        else:
+            demos = buffer.sample_demo_minibatches(n_batches, batch_size, self._vec_normalize_env, next_actions=next_actions)
+        return self._as_states(demos)
+
+    def _as_states(self, samples: Any) -> Any:
+        """``samples`` with observations and next observations replaced by the networks' input, the normalised
+        ``observation ‖ desired_goal`` state: normalised once for every step, not in each of the five network calls."""
+        with th.no_grad():
+            states = self.policy.state(samples.observations), self.policy.state(samples.next_observations)
+        return samples._replace(observations=states[0], next_observations=states[1])
+
+    def _use_fused_optimizers(self) -> None:
+        """Switch fresh Adam optimisers to the fused kernel (one call for all parameters instead of a loop over them).
+
+        Only before their first step: the state of a loaded, unfused optimiser keeps its own layout.
+        """
+        for optimizer in (self.actor.optimizer, self.critic.optimizer):
+            if not isinstance(optimizer, (th.optim.Adam, th.optim.AdamW)) or optimizer.state:
+                continue
+            if self.device.type not in _get_fused_kernels_supported_devices():
+                continue
+            for group in optimizer.param_groups:
+                if group.get("foreach") is None and group.get("fused") is None and not group.get("differentiable"):
+                    group["fused"] = True
+
+
+def q_values(
+    critic: ContinuousCritic, states: th.Tensor, actions: th.Tensor, first_only: bool = False
+) -> tuple[th.Tensor, ...]:
+    """The critic's Q-values of ``(states, actions)``, from the normalised states (its features) directly."""
+    q_input = th.cat([states, actions], dim=1)
+    q_networks = critic.q_networks[:1] if first_only else critic.q_networks
+    return tuple(q_net(q_input) for q_net in q_networks)
