@@ -168,6 +168,19 @@ def test_atomic_writes_get_the_umask_permissions(tmp_path):
         assert (tmp_path / name).stat().st_mode & 0o777 == 0o664, name
 
 
+def test_claim_files_get_the_umask_permissions(tmp_path):
+    from sb3_dex.benchmark import Cell
+    from sb3_dex.benchmark.cells import Claim
+
+    claim = Claim(tmp_path, Cell("dex", BOX, 0))
+    previous = os.umask(0o002)
+    try:
+        assert claim.acquire()
+    finally:
+        os.umask(previous)
+    assert claim.path.stat().st_mode & 0o777 == 0o664
+
+
 def test_a_save_that_fails_midway_leaves_the_previous_model(tmp_path, monkeypatch):
     import stable_baselines3.common.base_class as base_class
 
