@@ -148,8 +148,7 @@ class DDPGFamily(NormalizedOffPolicyMixin, TD3):
         discounts = data.discounts if data.discounts is not None else self.gamma
         with th.no_grad():
             next_actions = self._target_actions(data)
-            next_q_values = th.cat(q_values(self.critic_target, data.next_observations, next_actions), dim=1)
-            next_q_values, _ = th.min(next_q_values, dim=1, keepdim=True)
+            next_q_values = smallest(q_values(self.critic_target, data.next_observations, next_actions))
             target_q_values = data.rewards + (1 - data.dones) * discounts * next_q_values
             if term is not None:
                 target_q_values = target_q_values - term(next_actions)
@@ -157,9 +156,10 @@ class DDPGFamily(NormalizedOffPolicyMixin, TD3):
                 target_q_values = target_q_values.clamp(*target_clip)
             log.add(target_q_mean=target_q_values.mean())
             log.add_range(target_q=target_q_values)
-        current_q_values = q_values(self.critic, data.observations, data.actions)
-        critic_loss = sum(F.mse_loss(current_q, target_q_values) for current_q in current_q_values)
-        return optimize(self.critic.optimizer, critic_loss)  # type: ignore[arg-type]
+        losses = [
+            F.mse_loss(current_q, target_q_values) for current_q in q_values(self.critic, data.observations, data.actions)
+        ]
+        return optimize(self.critic.optimizer, losses[0] if len(losses) == 1 else sum(losses))  # type: ignore[arg-type]
 
     def _target_actions(self, data: Any) -> th.Tensor:
         """``π'(s') + ε`` with TD3's clipped smoothing noise ε, in [-1, 1]."""
@@ -274,3 +274,10 @@ def q_values(
     q_input = th.cat([states, actions], dim=1)
     q_networks = critic.q_networks[:1] if first_only else critic.q_networks
     return tuple(q_net(q_input) for q_net in q_networks)
+
+
+def smallest(values: tuple[th.Tensor, ...]) -> th.Tensor:
+    """The elementwise minimum of ``(B, 1)`` Q-values (TD3's clipped double Q; one critic: itself, with no extra op)."""
+    if len(values) == 1:
+        return values[0]
+    return th.min(th.cat(values, dim=1), dim=1, keepdim=True)[0]
