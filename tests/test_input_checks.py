@@ -559,3 +559,28 @@ def test_run_sweep_refuses_cells_that_would_never_end(tmp_path):
     with pytest.raises(ValueError, match="jobs must be an integer >= 1, got 0"):
         run_sweep([Cell("dex", BOX, 0)], tmp_path, jobs=0)
     assert not list(tmp_path.iterdir())
+
+
+def test_a_damaged_checkpoint_starts_the_cell_over(tmp_path, caplog):
+    from sb3_dex.benchmark import Cell
+    from sb3_dex.benchmark.train import run_cell
+
+    cell = Cell(
+        "dex",
+        BOX,
+        0,
+        steps=60,
+        n_demos=1,
+        eval_every=60,
+        eval_episodes=1,
+        overrides=(("gradient_steps", 1), ("learning_starts", 30)),
+    )
+    partial = tmp_path / "partial" / cell.name
+    partial.mkdir(parents=True)
+    (partial / "progress.json").write_text('{"curve": [[30, 0.5]], "wall_')
+    (partial / "model.zip").write_bytes(b"PK\x03\x04 truncated")
+    with caplog.at_level(logging.WARNING, logger="sb3_dex.benchmark"):
+        record = run_cell(cell, tmp_path, tmp_path / "demos")
+    assert "the checkpoint in" in caplog.text and "starting the cell over" in caplog.text
+    assert [point[0] for point in record["curve"]] == [60]
+    assert not partial.exists()

@@ -10,12 +10,15 @@ from __future__ import annotations
 
 import inspect
 import json
+import logging
+import pickle
 import platform
 import shutil
 import socket
 import subprocess
 import time
 import warnings
+import zipfile
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
@@ -29,6 +32,19 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from sb3_dex.benchmark.cells import Cell, result_path
 from sb3_dex.fileio import atomic_save, atomic_write_json
+
+logger = logging.getLogger("sb3_dex.benchmark")
+#: what reading a damaged checkpoint raises (json, zipfile, pickle and torch's readers)
+CHECKPOINT_DAMAGE = (
+    OSError,
+    ValueError,
+    KeyError,
+    TypeError,
+    EOFError,
+    zipfile.BadZipFile,
+    pickle.UnpicklingError,
+    RuntimeError,
+)
 
 
 def resolve_algorithm(name: str) -> tuple[type[BaseAlgorithm], dict[str, Any]]:
@@ -105,15 +121,12 @@ def run_cell(cell: Cell, results: Path, demo_cache: Path | None = None) -> dict[
     try:
         model = build_model(cell, env, demo_cache)
         if progress_file.exists() and (partial / "model.zip").exists():
-            progress = json.loads(progress_file.read_text())
-            curve, elapsed_before = progress["curve"], progress["wall_time_s"]
-            model = type(model).load(partial / "model.zip", env=env, device="cpu")
-            if isinstance(model, OffPolicyAlgorithm) and (partial / "replay_buffer.pkl").exists():
-                with warnings.catch_warnings():
-                    # The checkpoint is taken mid-episode and the resumed env starts a new one, so closing the
-                    # stored episode early (what SB3 warns about) is exactly what a resume needs.
-                    warnings.filterwarnings("ignore", "The last trajectory in the replay buffer will be truncated")
-                    model.load_replay_buffer(partial / "replay_buffer.pkl")
+            try:
+                model, curve, elapsed_before = _resume(model, partial, env)
+            except CHECKPOINT_DAMAGE as exc:
+                # a checkpoint that cannot be read would fail the cell on every run: start it over instead
+                logger.warning("%s: the checkpoint in %s is damaged (%s); starting the cell over.", cell.name, partial, exc)
+                shutil.rmtree(partial, ignore_errors=True)
 
         def checkpoint(trained: BaseAlgorithm, points: list[list[float]]) -> None:
             atomic_save(partial / "model.zip", trained.save)
@@ -147,6 +160,22 @@ def run_cell(cell: Cell, results: Path, demo_cache: Path | None = None) -> dict[
     atomic_write_json(result_path(results, cell), record)
     shutil.rmtree(partial, ignore_errors=True)
     return record
+
+
+def _resume(model: BaseAlgorithm, partial: Path, env: gym.Env) -> tuple[BaseAlgorithm, list[list[float]], float]:
+    """The model, learning curve and wall time of the cell's last checkpoint."""
+    progress = json.loads((partial / "progress.json").read_text())
+    if not (isinstance(progress, dict) and isinstance(progress.get("curve"), list) and progress["curve"]):
+        raise ValueError(f"progress.json holds no learning curve: {progress!r:.80}")
+    curve, elapsed_before = progress["curve"], float(progress["wall_time_s"])
+    model = type(model).load(partial / "model.zip", env=env, device="cpu")
+    if isinstance(model, OffPolicyAlgorithm) and (partial / "replay_buffer.pkl").exists():
+        with warnings.catch_warnings():
+            # The checkpoint is taken mid-episode and the resumed env starts a new one, so closing the
+            # stored episode early (what SB3 warns about) is exactly what a resume needs.
+            warnings.filterwarnings("ignore", "The last trajectory in the replay buffer will be truncated")
+            model.load_replay_buffer(partial / "replay_buffer.pkl")
+    return model, curve, elapsed_before
 
 
 def package_versions() -> dict[str, str]:
