@@ -143,6 +143,8 @@ def check_writable_folder(folder: str | os.PathLike[str]) -> Path:
     :raises OSError: with a message naming the folder
     """
     target = Path(folder)
+    if target.exists() and not target.is_dir():
+        raise NotADirectoryError(f"cannot write to the folder {target}: it is a file, not a folder")
     try:
         target.mkdir(parents=True, exist_ok=True)
         fd, probe = tempfile.mkstemp(prefix=".sb3_dex-write-test.", dir=target)
