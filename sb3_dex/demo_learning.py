@@ -4,7 +4,9 @@
 observation normaliser (:class:`~sb3_dex.normalization.NormalizedInputMixin`) and adds: the normaliser's
 statistics (updated from the replay buffer once per ``train``, as the reference does once per episode), a HER
 buffer for goal envs by default, the sparse-reward clip of the critic target, a buffer that waits for an env when
-the model is loaded without one, and saying out loud what it does on the user's behalf.
+the model is loaded without one, saying out loud what it does on the user's behalf, the shared SB3
+hyperparameters checked at construction (one-line ``ValueError``), and ``save``/``save_replay_buffer`` written
+atomically (a killed save leaves the previous file).
 
 :class:`DemoLearningMixin` (``class DEX(DemoLearningMixin, TD3)``) adds the demonstrations: a demo-holding replay
 buffer, and the demonstrations themselves (given, or collected once with the env's scripted expert and cached),
