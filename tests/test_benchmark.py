@@ -198,10 +198,11 @@ def test_eta_counts_the_whole_wall_time_of_a_resumed_cell():
 
 def test_failed_cell_is_recorded_and_does_not_stop_the_sweep(tmp_path):
     results = tmp_path / "results"
-    runner = _runner(results, "dex,no_such_algo", "0", 1)
+    # a kNN support of 4 demo transitions is too small for DEX's k = 5, and fine for DDPGBC: one cell fails
+    runner = _runner(results, "dex,ddpgbc", "0", 1, "--set", "demo_batch_size=4")
     output, _ = runner.communicate(timeout=600)
-    assert runner.returncode == 0, output
-    assert "FAILED no_such_algo" in output
+    assert runner.returncode == 1, output
+    assert "FAILED dex" in output
     assert len(list((results / "failures").glob("*.json"))) == 1
     assert len(_results(results)) == 1
 
