@@ -47,6 +47,7 @@ def test_model_of_an_earlier_release_learns_on(name: str) -> None:
     assert model.num_timesteps == steps + 60
     # the demonstrations came back (collected again from the recorded seed) and training changed the actor
     assert isinstance(model.replay_buffer, DemoHerReplayBuffer) and model.replay_buffer.n_demo_transitions > 0
-    assert any(not np.array_equal(a.numpy(), b.detach().numpy()) for a, b in zip(weights, model.actor.parameters(), strict=True))
+    after = model.actor.parameters()
+    assert any(not np.array_equal(a.numpy(), b.detach().numpy()) for a, b in zip(weights, after, strict=True))
     actions, _ = model.predict(_probe(), deterministic=True)
     assert actions.shape == (len(PROBE_SEEDS), 3) and np.all(np.abs(actions) <= 1.0)
