@@ -2,11 +2,13 @@
 
 All models get identical networks (3x256 ReLU, one critic), batch size (128), policy delay (1) and data (the same
 number of warm-up transitions from the same env); DEX additionally samples its demo batch, runs the kNN estimator
-and adds the two guidance terms. DEX runs twice: with its fast update loop (the default) and with its reference
-loop (SB3's sampling and update calls, one minibatch at a time). Rounds alternate between the models so that
-machine noise hits all alike; the medians and the ratios to TD3 + HER are printed.
+and adds the two guidance terms (DDPGBC: a second, demo round per step). Each method runs twice: with its fast
+update loop (the default) and with its reference loop (SB3's sampling and update calls, one minibatch at a time).
+Rounds alternate between the models so that machine noise hits all alike; the medians and the ratios to TD3 + HER
+are printed.
 
     python benchmarks/dex_throughput.py --env NeedlePick-v0 --rounds 10 --steps 200
+    python benchmarks/dex_throughput.py --algos ddpgbc,ddpgbc_reference,ddpg,ddpg_reference
 """
 
 from __future__ import annotations
@@ -23,29 +25,30 @@ from stable_baselines3 import TD3, HerReplayBuffer
 from stable_baselines3.common.logger import configure
 
 import surgical_envs  # noqa: F401  (registers the tasks)
-from sb3_dex import DEX
+from sb3_dex.baselines import make_model
 
 
 def build(algo: str, env_id: str, warmup: int, device: str, seed: int) -> TD3:
-    """``td3_her``: SB3's TD3 + HerReplayBuffer; ``dex``: DEX's fast loop; ``dex_reference``: its reference loop."""
+    """``td3_her``: SB3's TD3 + HerReplayBuffer; ``dex``, ``ddpgbc``, ``ddpg``: sb3-dex's fast loop;
+    ``<name>_reference``: the same method on its reference loop (SB3's calls, one minibatch at a time)."""
     env = gym.make(env_id)
     common = dict(
         learning_starts=warmup,
         batch_size=128,
         train_freq=warmup,
         gradient_steps=40,
-        policy_delay=1,
-        target_policy_noise=0.0,
-        target_noise_clip=0.0,
         policy_kwargs=dict(net_arch=[256, 256, 256], n_critics=1),
         device=device,
         seed=seed,
     )
-    if algo.startswith("dex"):
-        loop = "reference" if algo == "dex_reference" else "fast"
-        model: TD3 = DEX("MultiInputPolicy", env, n_demos=100, update_loop=loop, **common)
+    if algo == "td3_her":
+        ddpg_settings = dict(policy_delay=1, target_policy_noise=0.0, target_noise_clip=0.0)
+        model: TD3 = TD3("MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer, **common, **ddpg_settings)
     else:
-        model = TD3("MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer, **common)
+        name = algo.removesuffix("_reference")
+        demos = {} if name == "ddpg" else {"n_demos": 100}
+        loop = "reference" if algo.endswith("_reference") else "fast"
+        model = make_model(name, env, update_loop=loop, **common, **demos)  # type: ignore[assignment]
     model.learn(warmup)
     model.set_logger(configure(None, []))
     return model
@@ -69,6 +72,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=200, help="gradient steps per round")
     parser.add_argument("--per-call", type=int, default=40, help="gradient steps per train() call (paper: 40)")
     parser.add_argument("--warmup", type=int, default=2000, help="env steps collected before timing")
+    parser.add_argument("--algos", default="dex,dex_reference", help="compared with td3_her, e.g. ddpgbc,ddpgbc_reference")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (1 = one core, as quoted in the docs)")
     parser.add_argument("--gym-packages", nargs="*", default=[], help="extra modules to import (they register envs)")
@@ -77,7 +81,7 @@ def main() -> None:
         importlib.import_module(module)
     th.set_num_threads(args.threads)
 
-    names = ("td3_her", "dex", "dex_reference")
+    names = ("td3_her", *args.algos.split(","))
     models = {algo: build(algo, args.env, args.warmup, args.device, seed=0) for algo in names}
     for model in models.values():
         time_train(model, args.per_call, args.per_call)  # warm the allocator and the kernels
