@@ -13,9 +13,9 @@ from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from torch import nn
 
 from sb3_dex.baselines.sac import NormalizedSAC
+from sb3_dex.common.demo_learning import DemoLearningMixin, DemoSource
+from sb3_dex.common.policies import NormalizedSACPolicy
 from sb3_dex.common.training import TrainLog, optimize
-from sb3_dex.demo_learning import DemoLearningMixin, DemoSource
-from sb3_dex.dex.policies import NormalizedSACPolicy
 
 
 class Discriminator(nn.Module):
@@ -119,7 +119,7 @@ class AMP(DemoLearningMixin, NormalizedSAC):
     :param trust_demo_file: allow pickle when reading SurRoL-style demo files (only for files you trust)
     :param stats_window_size: window of the rollout statistics
     :param tensorboard_log: tensorboard log folder
-    :param policy_kwargs: policy keyword arguments (see :class:`~sb3_dex.dex.policies.NormalizedSACPolicy`)
+    :param policy_kwargs: policy keyword arguments (see :class:`~sb3_dex.common.policies.NormalizedSACPolicy`)
     :param verbose: 0 silent, 1 info, 2 debug
     :param seed: random seed
     :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``
@@ -194,6 +194,12 @@ class AMP(DemoLearningMixin, NormalizedSAC):
             sde_sample_freq=sde_sample_freq,
             use_sde_at_warmup=use_sde_at_warmup,
             action_l2=action_l2,
+            demo_batch_size=demo_batch_size,
+            demonstrations=demonstrations,
+            n_demos=n_demos,
+            demo_seed=demo_seed,
+            demo_cache_dir=demo_cache_dir,
+            trust_demo_file=trust_demo_file,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
             policy_kwargs=policy_kwargs,
@@ -202,19 +208,15 @@ class AMP(DemoLearningMixin, NormalizedSAC):
             device=device,
             _init_setup_model=False,
         )
-        self._init_demos(demonstrations, n_demos, demo_seed, demo_cache_dir, trust_demo_file)
         if not 0.0 <= reward_mix <= 1.0:
             raise ValueError(f"reward_mix must lie in [0, 1], got {reward_mix}")
         if disc_gradient_steps < 0:
             raise ValueError(f"disc_gradient_steps must be >= 0, got {disc_gradient_steps}")
-        if demo_batch_size < 1:
-            raise ValueError(f"demo_batch_size must be >= 1, got {demo_batch_size}")
         self.reward_mix = reward_mix
         self.disc_gradient_steps = disc_gradient_steps
         self.disc_net_arch = list(disc_net_arch)
         self.disc_learning_rate = disc_learning_rate
         self.gradient_penalty = gradient_penalty
-        self.demo_batch_size = demo_batch_size
         if _init_setup_model:
             self._setup_model()
 

@@ -10,9 +10,9 @@ from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, PyTorchObs, Schedule
 
 from sb3_dex.baselines.sac import NormalizedSAC
+from sb3_dex.common.demo_learning import DemoLearningMixin, DemoSource
+from sb3_dex.common.policies import NormalizedSACPolicy
 from sb3_dex.common.training import TrainLog, optimize
-from sb3_dex.demo_learning import DemoLearningMixin, DemoSource
-from sb3_dex.dex.policies import NormalizedSACPolicy
 
 #: clip of the actor's log-likelihoods (the reference's): demo actions at the action bounds have huge negative ones
 LOG_PROB_CLIP = 30.0
@@ -63,7 +63,7 @@ class AWAC(DemoLearningMixin, NormalizedSAC):
     :param trust_demo_file: allow pickle when reading SurRoL-style demo files (only for files you trust)
     :param stats_window_size: window of the rollout statistics
     :param tensorboard_log: tensorboard log folder
-    :param policy_kwargs: policy keyword arguments (see :class:`~sb3_dex.dex.policies.NormalizedSACPolicy`)
+    :param policy_kwargs: policy keyword arguments (see :class:`~sb3_dex.common.policies.NormalizedSACPolicy`)
     :param verbose: 0 silent, 1 info, 2 debug
     :param seed: random seed
     :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``
@@ -123,6 +123,12 @@ class AWAC(DemoLearningMixin, NormalizedSAC):
             ent_coef=0.0,
             target_update_interval=target_update_interval,
             action_l2=0.0,
+            demo_batch_size=demo_batch_size,
+            demonstrations=demonstrations,
+            n_demos=n_demos,
+            demo_seed=demo_seed,
+            demo_cache_dir=demo_cache_dir,
+            trust_demo_file=trust_demo_file,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
             policy_kwargs=policy_kwargs,
@@ -131,16 +137,12 @@ class AWAC(DemoLearningMixin, NormalizedSAC):
             device=device,
             _init_setup_model=False,
         )
-        self._init_demos(demonstrations, n_demos, demo_seed, demo_cache_dir, trust_demo_file)
         if not temperature > 0:
             raise ValueError(f"temperature must be > 0, got {temperature}")
         if offline_steps < 0:
             raise ValueError(f"offline_steps must be >= 0, got {offline_steps}")
-        if demo_batch_size < 1:
-            raise ValueError(f"demo_batch_size must be >= 1, got {demo_batch_size}")
         self.temperature = temperature
         self.offline_steps = offline_steps
-        self.demo_batch_size = demo_batch_size
         self._offline_done = False
         if _init_setup_model:
             self._setup_model()

@@ -14,8 +14,8 @@ from stable_baselines3.td3.policies import Actor
 from torch import nn
 
 from sb3_dex.baselines.imitation import ImitationAlgorithm
+from sb3_dex.common.demo_learning import DemoSource
 from sb3_dex.common.training import optimize
-from sb3_dex.demo_learning import DemoSource
 from sb3_dex.estimators import action_distance
 from sb3_dex.normalization import NormalizedInputMixin, StateExtractor, check_extractor
 
@@ -100,7 +100,7 @@ class BCPolicy(NormalizedInputMixin, ActorPolicy):
     :param lr_schedule: learning-rate schedule
     :param net_arch: hidden layers (default 3x256, like the RL baselines' actors)
     :param activation_fn: activation function (default ReLU)
-    :param input_keys: dict keys fed to the network (see :class:`~sb3_dex.dex.policies.DEXPolicy`)
+    :param input_keys: dict keys fed to the network (see :class:`~sb3_dex.common.policies.DEXPolicy`)
     :param normalize_observations: normalise the input with the demo states' statistics
     :param raw_clip: clip of raw values before normalising (reference: 200)
     :param norm_clip: clip of normalised values (reference: 5)

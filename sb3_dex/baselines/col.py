@@ -11,9 +11,10 @@ from stable_baselines3.common.type_aliases import GymEnv, Schedule
 
 from sb3_dex.baselines.ddpgbc import DDPGBC
 from sb3_dex.common.ddpg_family import UpdateLoop
+from sb3_dex.common.demo_learning import DemoSource
+from sb3_dex.common.off_policy import TargetClip
+from sb3_dex.common.policies import DEXPolicy
 from sb3_dex.common.training import optimize
-from sb3_dex.demo_learning import DemoSource, TargetClip
-from sb3_dex.dex.policies import DEXPolicy
 from sb3_dex.estimators import action_distance
 
 
@@ -56,7 +57,7 @@ class CoL(DDPGBC):
     :param update_loop: ``"fast"`` or ``"reference"`` (see :class:`~sb3_dex.baselines.DDPGBC`)
     :param stats_window_size: window of the rollout statistics
     :param tensorboard_log: tensorboard log folder
-    :param policy_kwargs: policy keyword arguments (see :class:`~sb3_dex.dex.policies.DEXPolicy`)
+    :param policy_kwargs: policy keyword arguments (see :class:`~sb3_dex.common.policies.DEXPolicy`)
     :param verbose: 0 silent, 1 info, 2 debug
     :param seed: random seed
     :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``

@@ -11,9 +11,10 @@ from stable_baselines3.common.type_aliases import GymEnv, Schedule
 
 from sb3_dex.baselines.td3 import NormalizedDDPG
 from sb3_dex.common.ddpg_family import Minibatch, UpdateLoop, q_values
+from sb3_dex.common.demo_learning import DemoLearningMixin, DemoSource
+from sb3_dex.common.off_policy import TargetClip
+from sb3_dex.common.policies import DEXPolicy
 from sb3_dex.common.training import TrainLog
-from sb3_dex.demo_learning import DemoLearningMixin, DemoSource, TargetClip
-from sb3_dex.dex.policies import DEXPolicy
 from sb3_dex.estimators import action_distance
 
 
@@ -65,7 +66,7 @@ class DDPGBC(DemoLearningMixin, NormalizedDDPG):
         ``"reference"`` (SB3's calls, one minibatch at a time); see :mod:`sb3_dex.common.ddpg_family`
     :param stats_window_size: window of the rollout statistics
     :param tensorboard_log: tensorboard log folder
-    :param policy_kwargs: policy keyword arguments (see :class:`~sb3_dex.dex.policies.DEXPolicy`)
+    :param policy_kwargs: policy keyword arguments (see :class:`~sb3_dex.common.policies.DEXPolicy`)
     :param verbose: 0 silent, 1 info, 2 debug
     :param seed: random seed
     :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``
@@ -127,6 +128,12 @@ class DDPGBC(DemoLearningMixin, NormalizedDDPG):
             action_l2=action_l2,
             target_clip=target_clip,
             update_loop=update_loop,
+            demo_batch_size=demo_batch_size,
+            demonstrations=demonstrations,
+            n_demos=n_demos,
+            demo_seed=demo_seed,
+            demo_cache_dir=demo_cache_dir,
+            trust_demo_file=trust_demo_file,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
             policy_kwargs=policy_kwargs,
@@ -135,14 +142,10 @@ class DDPGBC(DemoLearningMixin, NormalizedDDPG):
             device=device,
             _init_setup_model=False,
         )
-        self._init_demos(demonstrations, n_demos, demo_seed, demo_cache_dir, trust_demo_file)
         if not bc_weight >= 0:
             raise ValueError(f"bc_weight must be >= 0, got {bc_weight}")
-        if demo_batch_size < 1:
-            raise ValueError(f"demo_batch_size must be >= 1, got {demo_batch_size}")
         self.bc_weight = bc_weight
         self.q_filter = q_filter
-        self.demo_batch_size = demo_batch_size
         if _init_setup_model:
             self._setup_model()
 

@@ -12,7 +12,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 
-from sb3_dex.demo_learning import DemoLearningMixin, DemoSource
+from sb3_dex.common.demo_learning import DemoLearningMixin, DemoSource
 
 SelfImitation = TypeVar("SelfImitation", bound="ImitationAlgorithm")
 
@@ -64,6 +64,9 @@ class ImitationAlgorithm(DemoLearningMixin, OffPolicyAlgorithm):
         seed: int | None,
         device: th.device | str,
     ):
+        # before the constructor's shared checks, which would refuse it first in their own words
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
         super().__init__(
             policy,
             env,  # type: ignore[arg-type]
@@ -81,10 +84,12 @@ class ImitationAlgorithm(DemoLearningMixin, OffPolicyAlgorithm):
             seed=seed,
             sde_support=False,
             supported_action_spaces=(spaces.Box,),
+            demonstrations=demonstrations,
+            n_demos=n_demos,
+            demo_seed=demo_seed,
+            demo_cache_dir=demo_cache_dir,
+            trust_demo_file=trust_demo_file,
         )
-        if batch_size < 1:
-            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
-        self._init_demo_learning(demonstrations, n_demos, demo_seed, demo_cache_dir, trust_demo_file, None, device)
 
     def learn(
         self: SelfImitation,

@@ -14,9 +14,9 @@ from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.sac.sac import SAC
 from torch.nn import functional as F
 
+from sb3_dex.common.off_policy import NormalizedOffPolicyMixin
+from sb3_dex.common.policies import NormalizedSACPolicy
 from sb3_dex.common.training import TrainLog, optimize
-from sb3_dex.demo_learning import NormalizedOffPolicyMixin
-from sb3_dex.dex.policies import NormalizedSACPolicy
 
 SelfNormalizedSAC = TypeVar("SelfNormalizedSAC", bound="NormalizedSAC")
 
@@ -59,7 +59,7 @@ class NormalizedSAC(NormalizedOffPolicyMixin, SAC):
     :param action_l2: weight of the actor's action penalty ``mean(a²)`` (reference: 1)
     :param stats_window_size: window of the rollout statistics
     :param tensorboard_log: tensorboard log folder
-    :param policy_kwargs: policy keyword arguments (see :class:`~sb3_dex.dex.policies.NormalizedSACPolicy`)
+    :param policy_kwargs: policy keyword arguments (see :class:`~sb3_dex.common.policies.NormalizedSACPolicy`)
     :param verbose: 0 silent, 1 info, 2 debug
     :param seed: random seed
     :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``
@@ -137,7 +137,6 @@ class NormalizedSAC(NormalizedOffPolicyMixin, SAC):
             device=device,
             _init_setup_model=False,
         )
-        self._init_normalized(None, device)
         if action_l2 < 0:
             raise ValueError(f"action_l2 must be >= 0, got {action_l2}")
         self.action_l2 = action_l2

@@ -11,9 +11,9 @@ from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 
 from sb3_dex.baselines.sac import NormalizedSAC
+from sb3_dex.common.demo_learning import DemoLearningMixin, DemoSource
+from sb3_dex.common.policies import NormalizedSACPolicy
 from sb3_dex.common.training import TrainLog
-from sb3_dex.demo_learning import DemoLearningMixin, DemoSource
-from sb3_dex.dex.policies import NormalizedSACPolicy
 
 
 class SQIL(DemoLearningMixin, NormalizedSAC):
@@ -58,7 +58,7 @@ class SQIL(DemoLearningMixin, NormalizedSAC):
     :param trust_demo_file: allow pickle when reading SurRoL-style demo files (only for files you trust)
     :param stats_window_size: window of the rollout statistics
     :param tensorboard_log: tensorboard log folder
-    :param policy_kwargs: policy keyword arguments (see :class:`~sb3_dex.dex.policies.NormalizedSACPolicy`)
+    :param policy_kwargs: policy keyword arguments (see :class:`~sb3_dex.common.policies.NormalizedSACPolicy`)
     :param verbose: 0 silent, 1 info, 2 debug
     :param seed: random seed
     :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``
@@ -126,6 +126,12 @@ class SQIL(DemoLearningMixin, NormalizedSAC):
             sde_sample_freq=sde_sample_freq,
             use_sde_at_warmup=use_sde_at_warmup,
             action_l2=action_l2,
+            demo_batch_size=demo_batch_size,
+            demonstrations=demonstrations,
+            n_demos=n_demos,
+            demo_seed=demo_seed,
+            demo_cache_dir=demo_cache_dir,
+            trust_demo_file=trust_demo_file,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
             policy_kwargs=policy_kwargs,
@@ -134,10 +140,6 @@ class SQIL(DemoLearningMixin, NormalizedSAC):
             device=device,
             _init_setup_model=False,
         )
-        self._init_demos(demonstrations, n_demos, demo_seed, demo_cache_dir, trust_demo_file)
-        if demo_batch_size < 1:
-            raise ValueError(f"demo_batch_size must be >= 1, got {demo_batch_size}")
-        self.demo_batch_size = demo_batch_size
         if _init_setup_model:
             self._setup_model()
 

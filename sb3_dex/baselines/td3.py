@@ -11,8 +11,8 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 
 from sb3_dex.common.ddpg_family import DDPGFamily, UpdateLoop
-from sb3_dex.demo_learning import TargetClip
-from sb3_dex.dex.policies import DEXPolicy
+from sb3_dex.common.off_policy import TargetClip
+from sb3_dex.common.policies import DEXPolicy
 
 SelfNormalizedTD3 = TypeVar("SelfNormalizedTD3", bound="NormalizedTD3")
 
@@ -25,7 +25,7 @@ class NormalizedTD3(DDPGFamily):
     The update is SB3's ``TD3.train`` step for step (with ``update_loop="reference"`` bit for bit, tested), plus two
     options of the DEX reference's DDPG, both off by default: an action penalty ``action_l2 · mean(π(s)²)`` in the
     actor loss and a clip of the critic target. The normaliser is the one DEX uses
-    (:class:`~sb3_dex.dex.policies.DEXPolicy`), with the same statistics (every stored transition, once per ``train``),
+    (:class:`~sb3_dex.common.policies.DEXPolicy`), with the same statistics (every stored transition, once per ``train``),
     so that the comparison with DEX is fair.
     Goal envs get a :class:`~stable_baselines3.HerReplayBuffer` (future, k = 4) unless told otherwise.
 
@@ -55,7 +55,7 @@ class NormalizedTD3(DDPGFamily):
         :mod:`sb3_dex.common.ddpg_family`)
     :param stats_window_size: window of the rollout statistics
     :param tensorboard_log: tensorboard log folder
-    :param policy_kwargs: policy keyword arguments (see :class:`~sb3_dex.dex.policies.DEXPolicy`; two critics unless
+    :param policy_kwargs: policy keyword arguments (see :class:`~sb3_dex.common.policies.DEXPolicy`; two critics unless
         ``n_critics`` is given)
     :param verbose: 0 silent, 1 info, 2 debug
     :param seed: random seed
@@ -119,6 +119,7 @@ class NormalizedTD3(DDPGFamily):
             policy_delay=policy_delay,
             target_policy_noise=target_policy_noise,
             target_noise_clip=target_noise_clip,
+            target_clip=target_clip,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
             policy_kwargs=policy_kwargs,
@@ -127,7 +128,6 @@ class NormalizedTD3(DDPGFamily):
             device=device,
             _init_setup_model=False,
         )
-        self._init_normalized(target_clip, device)
         self._init_update(action_noise, action_l2, update_loop)
         if _init_setup_model:
             self._setup_model()
@@ -183,7 +183,7 @@ class NormalizedDDPG(NormalizedTD3):
     :param update_loop: ``"fast"`` or ``"reference"`` (SB3's DDPG bit for bit, see :class:`NormalizedTD3`)
     :param stats_window_size: window of the rollout statistics
     :param tensorboard_log: tensorboard log folder
-    :param policy_kwargs: policy keyword arguments (see :class:`~sb3_dex.dex.policies.DEXPolicy`)
+    :param policy_kwargs: policy keyword arguments (see :class:`~sb3_dex.common.policies.DEXPolicy`)
     :param verbose: 0 silent, 1 info, 2 debug
     :param seed: random seed
     :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``

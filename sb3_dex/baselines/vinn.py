@@ -13,7 +13,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, Flatten
 from stable_baselines3.common.type_aliases import GymEnv, PyTorchObs, Schedule
 
 from sb3_dex.baselines.imitation import ImitationAlgorithm
-from sb3_dex.demo_learning import DemoSource
+from sb3_dex.common.demo_learning import DemoSource
 from sb3_dex.estimators import KNNExpert
 from sb3_dex.normalization import NormalizedInputMixin, StateExtractor, check_extractor
 
@@ -103,7 +103,7 @@ class VINNPolicy(NormalizedInputMixin, KNNPolicy):
     :param lr_schedule: learning-rate schedule (unused)
     :param k: number of neighbours (DEX's kNN estimator: 5)
     :param temperature: kernel temperature of the neighbour weights (1, on raw distances)
-    :param input_keys: dict keys of the state (see :class:`~sb3_dex.dex.policies.DEXPolicy`)
+    :param input_keys: dict keys of the state (see :class:`~sb3_dex.common.policies.DEXPolicy`)
     :param normalize_observations: normalise the state with the demo states' statistics
     :param raw_clip: clip of raw values before normalising (reference: 200)
     :param norm_clip: clip of normalised values (reference: 5)

@@ -36,8 +36,8 @@ from torch.nn import functional as F
 from torch.utils._foreach_utils import _get_fused_kernels_supported_devices
 
 from sb3_dex.buffers import Samples, sample_minibatches, take_rows
+from sb3_dex.common.off_policy import NormalizedOffPolicyMixin
 from sb3_dex.common.training import TrainLog, exploration_noise, optimize
-from sb3_dex.demo_learning import NormalizedOffPolicyMixin
 
 UpdateLoop = Literal["fast", "reference"]
 #: maps the target actions π'(s') to what is subtracted from the critic target, shape ``(B, 1)``

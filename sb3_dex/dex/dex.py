@@ -13,9 +13,10 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 
 from sb3_dex.buffers import DemoHerReplayBuffer, DemoReplayBuffer
 from sb3_dex.common.ddpg_family import ActorTerm, DDPGFamily, Minibatch, TargetTerm, UpdateLoop
+from sb3_dex.common.demo_learning import DemoLearningMixin, DemoSource
+from sb3_dex.common.off_policy import TargetClip
+from sb3_dex.common.policies import DEXPolicy
 from sb3_dex.common.training import TrainLog
-from sb3_dex.demo_learning import DemoLearningMixin, DemoSource, TargetClip
-from sb3_dex.dex.policies import DEXPolicy, MlpPolicy, MultiInputPolicy
 from sb3_dex.estimators import BCExpert, ExpertEstimator, KNNExpert, action_distance
 
 SelfDEX = TypeVar("SelfDEX", bound="DEX")
@@ -79,17 +80,14 @@ class DEX(DemoLearningMixin, DDPGFamily):
         with α = 0 DEX is SB3's TD3 + HER bit for bit (see :mod:`sb3_dex.common.ddpg_family`)
     :param stats_window_size: window of the rollout statistics
     :param tensorboard_log: tensorboard log folder
-    :param policy_kwargs: policy keyword arguments (see :class:`~sb3_dex.dex.policies.DEXPolicy`)
+    :param policy_kwargs: policy keyword arguments (see :class:`~sb3_dex.common.policies.DEXPolicy`)
     :param verbose: 0 silent, 1 info, 2 debug
     :param seed: random seed
     :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``
     :param _init_setup_model: build the networks at construction
     """
 
-    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
-        "MlpPolicy": MlpPolicy,
-        "MultiInputPolicy": MultiInputPolicy,
-    }
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": DEXPolicy, "MultiInputPolicy": DEXPolicy}
     #: the reference clips DEX's critic target to [-5 / (1 - γ), 0]: the guidance penalty lowers it below the returns
     target_bound = 5.0
     #: DDPG's single critic unless ``policy_kwargs`` says otherwise
@@ -159,6 +157,13 @@ class DEX(DemoLearningMixin, DDPGFamily):
             policy_delay=policy_delay,
             target_policy_noise=target_policy_noise,
             target_noise_clip=target_noise_clip,
+            demo_batch_size=demo_batch_size,
+            demonstrations=demonstrations,
+            n_demos=n_demos,
+            demo_seed=demo_seed,
+            demo_cache_dir=demo_cache_dir,
+            trust_demo_file=trust_demo_file,
+            target_clip=target_clip,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
             policy_kwargs=policy_kwargs,
@@ -167,14 +172,12 @@ class DEX(DemoLearningMixin, DDPGFamily):
             device=device,
             _init_setup_model=False,
         )
-        self._init_demo_learning(demonstrations, n_demos, demo_seed, demo_cache_dir, trust_demo_file, target_clip, device)
         self._init_update(action_noise, action_l2, update_loop)
         self.alpha = alpha
         self.guidance = guidance
         self.expert_estimator = expert_estimator
         self.k = k
         self.knn_support = knn_support
-        self.demo_batch_size = demo_batch_size
         self.bc_kwargs = dict(bc_kwargs or {})
         self._bc_pretrained = False
         self._check_hyperparameters()
@@ -193,8 +196,6 @@ class DEX(DemoLearningMixin, DDPGFamily):
             raise ValueError(f"knn_support must be 'batch' or 'all', got {self.knn_support!r}")
         if self.knn_support == "batch" and self.expert_estimator == "knn" and self.k > self.demo_batch_size:
             raise ValueError(f"k = {self.k} is larger than the kNN support set (demo_batch_size = {self.demo_batch_size})")
-        if self.demo_batch_size < 1:
-            raise ValueError(f"demo_batch_size must be >= 1, got {self.demo_batch_size}")
         if not isinstance(self.expert_estimator, str):
             if not isinstance(self.expert_estimator, ExpertEstimator):
                 raise TypeError("expert_estimator must be 'knn', 'bc' or an object with `uses_support` and `estimate()`")
