@@ -2,7 +2,10 @@
 
 The classes' defaults are the DEX reference's settings (learning rates, batch 128, 1000 warm-up steps except AWAC,
 40 gradient steps per 50 env steps, 3x256 nets, HER future k = 4 on goal envs, the reference normaliser inside the
-policy), so most presets add nothing; the DEX ablations and TD3 are configurations, not classes.
+policy), so most presets add nothing; the DEX ablations are configurations, not classes.
+
+The normalised DDPG, TD3 and SAC are ``ddpg_norm``, ``td3_norm`` and ``sac_norm`` here as in the zoo (their
+``zoo_name``): ``ddpg``, ``td3`` and ``sac`` are SB3's own classes, in rl-zoo3 and everywhere else.
 
 >>> from sb3_dex.baselines import make_model
 >>> model = make_model("dex_ra", "NeedlePick-v0", seed=1)  # DEX with guidance in the actor loss only
@@ -35,10 +38,10 @@ PRESETS: dict[str, tuple[type[BaseAlgorithm], dict[str, Any]]] = {
     "dex_ac": (DEX, {"guidance": "none"}),
     "dex_ra": (DEX, {"guidance": "actor"}),
     "dex_bc": (DEX, {"expert_estimator": "bc"}),
-    # pure RL (no demonstrations)
-    "ddpg": (NormalizedDDPG, {}),
-    "td3": (NormalizedTD3, {}),
-    "sac": (NormalizedSAC, {}),
+    # pure RL (no demonstrations), with the reference's normaliser
+    "ddpg_norm": (NormalizedDDPG, {}),
+    "td3_norm": (NormalizedTD3, {}),
+    "sac_norm": (NormalizedSAC, {}),
     # demonstration-guided RL
     "ddpgbc": (DDPGBC, {}),
     "col": (CoL, {}),

@@ -24,12 +24,19 @@ from surgical_envs import DOMAINS, TASKS, task_ids
 EVAL_EVERY = 10_000
 EVAL_EPISODES = 20
 
+#: method name -> the name that result files and records use for it, where the two differ. The normalised pure-RL
+#: baselines were recorded as ``ddpg``/``td3``/``sac`` before those names were left to SB3's own classes; the result
+#: files committed under ``results/`` (``td3__NeedlePick-v0__...json``) and the report's labels keep these names
+RESULT_NAMES: dict[str, str] = {"ddpg_norm": "ddpg", "td3_norm": "td3", "sac_norm": "sac"}
+_METHOD_NAMES = {recorded: method for method, recorded in RESULT_NAMES.items()}
+
 
 @dataclass(frozen=True)
 class Cell:
     """One training run of the benchmark.
 
-    :param algo: algorithm preset name (see ``sb3_dex.baselines.PRESETS``)
+    :param algo: method name (a key of ``sb3_dex.baselines.PRESETS``); the name a result file records for it
+        (:data:`RESULT_NAMES`) is read as that method
     :param task: gymnasium id
     :param seed: seed of the model, the training env and the demonstrations
     :param steps: env steps of training
@@ -48,10 +55,19 @@ class Cell:
     eval_episodes: int = EVAL_EPISODES
     overrides: tuple[tuple[str, Any], ...] = field(default_factory=tuple)
 
+    def __post_init__(self) -> None:
+        # frozen: the recorded name of a method (read from a result file) becomes the method's own name
+        object.__setattr__(self, "algo", _METHOD_NAMES.get(self.algo, self.algo))
+
+    @property
+    def recorded_algo(self) -> str:
+        """The method's name in result file names and records (:data:`RESULT_NAMES`)."""
+        return RESULT_NAMES.get(self.algo, self.algo)
+
     @property
     def name(self) -> str:
         """A file-name-safe identifier, unique per configuration."""
-        base = f"{self.algo}__{self.task}__seed{self.seed}__{self.steps}steps__{self.n_demos}demos"
+        base = f"{self.recorded_algo}__{self.task}__seed{self.seed}__{self.steps}steps__{self.n_demos}demos"
         if self.eval_every != EVAL_EVERY or self.eval_episodes != EVAL_EPISODES:
             base += f"__eval{self.eval_every}x{self.eval_episodes}"
         if self.overrides:
@@ -62,6 +78,7 @@ class Cell:
 
     def to_dict(self) -> dict[str, Any]:
         data = asdict(self)
+        data["algo"] = self.recorded_algo
         data["overrides"] = dict(self.overrides)
         return data
 
@@ -98,11 +115,11 @@ ECM = task_ids("ecm")
 TASK_GROUPS = {"psm": PSM, "bipsm": BIPSM, "ecm": ECM, "all": ECM + PSM + BIPSM}
 DOMAIN_OF = {env_id: DOMAINS[info.domain] for env_id, info in TASKS.items()}
 
-CORE = ["dex", "ddpgbc", "td3"]
-OTHERS = ["ddpg", "sac", "bc", "vinn", "col", "sqil", "awac", "amp", "dex_ac", "dex_ra", "dex_bc"]
+CORE = ["dex", "ddpgbc", "td3_norm"]
+OTHERS = ["ddpg_norm", "sac_norm", "bc", "vinn", "col", "sqil", "awac", "amp", "dex_ac", "dex_ra", "dex_bc"]
 
-#: named sweeps: (algos, tasks, seeds, extra make_cells keyword arguments)
-PRESETS: dict[str, tuple[list[str], list[str], list[int], dict[str, Any]]] = {
+#: named sweeps (``--preset``): (algos, tasks, seeds, extra make_cells keyword arguments)
+SWEEPS: dict[str, tuple[list[str], list[str], list[int], dict[str, Any]]] = {
     # Table I, in the order the results are published: (a), (b), (c), (d)
     "shard-a": (CORE, PSM + BIPSM, [0, 1, 2], {}),
     "shard-b": (CORE, ECM, [0, 1, 2], {}),
@@ -116,10 +133,15 @@ PRESETS: dict[str, tuple[list[str], list[str], list[int], dict[str, Any]]] = {
 }
 
 
+#: the former name of :data:`SWEEPS`, which ``sb3_dex.benchmark`` and its CLI still import
+PRESETS = SWEEPS
+
+
 def preset_cells(name: str, steps: int = 100_000) -> list[Cell]:
-    if name not in PRESETS:
-        raise ValueError(f"unknown preset {name!r}; choose from {sorted(PRESETS)}")
-    algos, tasks, seeds, extra = PRESETS[name]
+    """The cells of the named sweep (a key of :data:`SWEEPS`)."""
+    if name not in SWEEPS:
+        raise ValueError(f"unknown preset {name!r}; choose from {sorted(SWEEPS)}")
+    algos, tasks, seeds, extra = SWEEPS[name]
     return make_cells(algos, tasks, seeds, steps=steps, **extra)
 
 

@@ -30,6 +30,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
+from sb3_dex.baselines.presets import preset
 from sb3_dex.benchmark.cells import Cell, result_path
 from sb3_dex.fileio import atomic_save, atomic_write_json
 
@@ -45,16 +46,6 @@ CHECKPOINT_DAMAGE = (
     pickle.UnpicklingError,
     RuntimeError,
 )
-
-
-def resolve_algorithm(name: str) -> tuple[type[BaseAlgorithm], dict[str, Any]]:
-    """The class and constructor arguments of an algorithm preset."""
-    from sb3_dex.baselines import PRESETS
-
-    if name not in PRESETS:
-        raise ValueError(f"unknown algorithm {name!r}; choose from {sorted(PRESETS)}")
-    cls, kwargs = PRESETS[name]
-    return cls, dict(kwargs)
 
 
 def evaluate(model: Any, env: gym.Env, episodes: int, seed: int) -> float:
@@ -96,8 +87,13 @@ def _eval_seed(cell: Cell) -> int:
 
 
 def build_model(cell: Cell, env: gym.Env, demo_cache: Path | None) -> BaseAlgorithm:
-    cls, kwargs = resolve_algorithm(cell.algo)
-    kwargs.update(dict(cell.overrides))
+    """The cell's untrained model: its method's preset with the cell's overrides, demos and buffer size.
+
+    :param cell: the cell
+    :param env: its training env
+    :param demo_cache: folder of the demonstration cache (None: the default cache)
+    """
+    cls, kwargs = preset(cell.algo, **dict(cell.overrides))
     accepted = inspect.signature(cls.__init__).parameters
     if "n_demos" in accepted:
         kwargs.setdefault("n_demos", cell.n_demos)
