@@ -111,7 +111,9 @@ class NormalizedTD3(DDPGFamily):
             gamma=gamma,
             train_freq=train_freq,
             gradient_steps=gradient_steps,
-            action_noise=None,
+            action_noise=action_noise,
+            action_l2=action_l2,
+            update_loop=update_loop,
             replay_buffer_class=replay_buffer_class,
             replay_buffer_kwargs=replay_buffer_kwargs,
             optimize_memory_usage=optimize_memory_usage,
@@ -128,7 +130,6 @@ class NormalizedTD3(DDPGFamily):
             device=device,
             _init_setup_model=False,
         )
-        self._init_update(action_noise, action_l2, update_loop)
         if _init_setup_model:
             self._setup_model()
 

@@ -79,7 +79,13 @@ class DDPGFamily(NormalizedOffPolicyMixin, TD3):
     """SB3's TD3 with the policy's observation normaliser, the reference's action penalty and target clip, and the
     hooks through which DEX and the demo-learning baselines add their terms (see the module docstring).
 
-    A subclass's ``__init__`` calls :meth:`_init_update` after the SB3 constructor and before ``_setup_model``.
+    Like the mixins it builds on, it takes its own keyword arguments and passes the rest to SB3's constructor.
+
+    :param args: the positional arguments of SB3's TD3 (``policy``, ``env``, ...)
+    :param action_noise: exploration noise; ``"auto"``: Gaussian with std 0.1 (the reference's), ``None``: none
+    :param action_l2: weight of the actor's action penalty ``mean(π(s)²)``
+    :param update_loop: ``"fast"`` or ``"reference"`` (see the module docstring)
+    :param kwargs: the keyword arguments of the mixins and of SB3's TD3
     """
 
     #: critics unless ``policy_kwargs`` says otherwise (TD3: twin critics; DDPG and DEX: one)
@@ -88,14 +94,22 @@ class DDPGFamily(NormalizedOffPolicyMixin, TD3):
     update_loop: UpdateLoop
     action_space: spaces.Space
 
-    def _init_update(self, action_noise: ActionNoise | Literal["auto"] | None, action_l2: float, update_loop: str) -> None:
+    def __init__(
+        self,
+        *args: Any,
+        action_noise: ActionNoise | Literal["auto"] | None = "auto",
+        action_l2: float = 0.0,
+        update_loop: UpdateLoop = "fast",
+        **kwargs: Any,
+    ) -> None:
         if not action_l2 >= 0:
             raise ValueError(f"action_l2 must be a number >= 0, got {action_l2!r}")
         if update_loop not in ("fast", "reference"):
             raise ValueError(f"update_loop must be 'fast' or 'reference', got {update_loop!r}")
+        super().__init__(*args, action_noise=None, **kwargs)
         self.action_noise = exploration_noise(action_noise, getattr(self, "action_space", None))
         self.action_l2 = action_l2
-        self.update_loop = update_loop  # type: ignore[assignment]
+        self.update_loop = update_loop
 
     def _setup_model(self) -> None:
         # set here rather than in the zoo's YAML: its Optuna converter replaces policy_kwargs wholesale (a new dict:

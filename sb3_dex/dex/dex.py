@@ -149,7 +149,9 @@ class DEX(DemoLearningMixin, DDPGFamily):
             gamma=gamma,
             train_freq=train_freq,
             gradient_steps=gradient_steps,
-            action_noise=None,
+            action_noise=action_noise,
+            action_l2=action_l2,
+            update_loop=update_loop,
             replay_buffer_class=replay_buffer_class,
             replay_buffer_kwargs=replay_buffer_kwargs,
             optimize_memory_usage=optimize_memory_usage,
@@ -172,7 +174,6 @@ class DEX(DemoLearningMixin, DDPGFamily):
             device=device,
             _init_setup_model=False,
         )
-        self._init_update(action_noise, action_l2, update_loop)
         self.alpha = alpha
         self.guidance = guidance
         self.expert_estimator = expert_estimator
