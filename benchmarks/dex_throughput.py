@@ -8,7 +8,7 @@ Rounds alternate between the models so that machine noise hits all alike; the me
 are printed.
 
     python benchmarks/dex_throughput.py --env NeedlePick-v0 --rounds 10 --steps 200
-    python benchmarks/dex_throughput.py --algos ddpgbc,ddpgbc_reference,ddpg,ddpg_reference
+    python benchmarks/dex_throughput.py --algos ddpgbc,ddpgbc_reference,ddpg_norm,ddpg_norm_reference
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from sb3_dex.baselines import make_model
 
 
 def build(algo: str, env_id: str, warmup: int, device: str, seed: int) -> TD3:
-    """``td3_her``: SB3's TD3 + HerReplayBuffer; ``dex``, ``ddpgbc``, ``ddpg``: sb3-dex's fast loop;
+    """``td3_her``: SB3's TD3 + HerReplayBuffer; ``dex``, ``ddpgbc``, ``ddpg_norm``: sb3-dex's fast loop;
     ``<name>_reference``: the same method on its reference loop (SB3's calls, one minibatch at a time)."""
     env = gym.make(env_id)
     common = dict(
@@ -46,7 +46,7 @@ def build(algo: str, env_id: str, warmup: int, device: str, seed: int) -> TD3:
         model: TD3 = TD3("MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer, **common, **ddpg_settings)
     else:
         name = algo.removesuffix("_reference")
-        demos = {} if name == "ddpg" else {"n_demos": 100}
+        demos = {} if name in ("ddpg_norm", "td3_norm") else {"n_demos": 100}
         loop = "reference" if algo.endswith("_reference") else "fast"
         model = make_model(name, env, update_loop=loop, **common, **demos)  # type: ignore[assignment]
     model.learn(warmup)

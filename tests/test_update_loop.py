@@ -24,7 +24,7 @@ DEMOS = dict(n_demos=3, demo_batch_size=32)
 
 def _warm_model(name: str, **kwargs) -> DDPGFamily:
     """A model with 100 random steps stored and fresh optimisers (no update yet)."""
-    demos = DEMOS if name not in ("td3", "ddpg") else {}
+    demos = DEMOS if name not in ("td3_norm", "ddpg_norm") else {}
     model = make_model(name, gym.make(GOAL), policy_kwargs=dict(net_arch=[32, 32]), **SMALL, **demos, **kwargs)
     model.learn(100)
     model.set_logger(configure(None, []))
@@ -39,8 +39,8 @@ def _warm_model(name: str, **kwargs) -> DDPGFamily:
         ("dex", dict(knn_support="all")),
         ("dex_bc", dict(bc_kwargs=dict(net_arch=[16], pretrain_steps=5))),
         ("ddpgbc", {}),
-        ("td3", {}),
-        ("ddpg", {}),
+        ("td3_norm", {}),
+        ("ddpg_norm", {}),
     ],
 )
 def test_fast_step_equals_reference_step_on_the_same_minibatches(name, kwargs):
