@@ -19,6 +19,7 @@ import sysconfig
 import zipfile
 from pathlib import Path
 from types import ModuleType
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -331,6 +332,56 @@ def test_baseline_ymls_have_the_references_pure_rl_settings(algo, algorithm, lea
         assert her == (env_id != "ActiveTrack-v0"), env_id
 
 
+#: the packaged files of sb3-dex's own algorithms (dex.yml above; ddpg/td3/sac.yml are for SB3's classes)
+OWN_FILES = ["amp", "awac", "bc", "col", "ddpg_norm", "ddpgbc", "sac_norm", "sqil", "td3_norm", "vinn"]
+
+
+def test_every_algorithm_that_sb3_dex_registers_has_a_packaged_file():
+    from sb3_dex.zoo.registry import registered_algorithms
+
+    assert set(registered_algorithms()) == {"dex", *OWN_FILES}
+    packaged = {path.stem for path in hyperparams_dir().glob("*.yml")}
+    assert packaged == {"dex", "ddpg", "td3", "sac", *OWN_FILES}
+
+
+@pytest.mark.parametrize("algo", OWN_FILES)
+def test_baseline_files_have_the_reference_settings_and_every_entry_builds_through_the_zoo(algo, tmp_path):
+    """Each entry goes through rl-zoo3's own reading and pre-processing and builds its model on its task, made cheap by
+    overrides (one demonstration, a small buffer, small nets) that leave the file's own settings as they are."""
+    from sb3_dex.zoo.registry import registered_algorithms
+
+    algorithm = registered_algorithms()[algo]
+    entries = _entries(algo)
+    assert set(entries) == set(surgical_envs.TASKS)
+    takes_demos = "n_demos" in _accepted(algorithm)
+    # VINN has no network to shrink
+    cheap: dict[str, Any] = {} if algo == "vinn" else {"policy_kwargs": "dict(net_arch=[8])"}
+    if takes_demos:
+        cheap.update(n_demos=1, demo_cache_dir=str(tmp_path / "demos"))
+    if "buffer_size" in _accepted(algorithm):
+        cheap["buffer_size"] = 1000
+    for env_id, entry in entries.items():
+        assert set(entry) <= ZOO_KEYS | _accepted(algorithm), env_id
+        assert entry["n_timesteps"] == 100_000 and entry.get("n_demos") == (100 if takes_demos else None), env_id
+        assert "normalize" not in entry, env_id
+        goal = env_id != "ActiveTrack-v0"
+        assert entry["policy"] == ("MultiInputPolicy" if goal else "MlpPolicy"), env_id
+        if "buffer_size" in entry:
+            assert entry["buffer_size"] == 100_000
+            her = {"n_sampled_goal": 4, "goal_selection_strategy": "future"}
+            assert eval(entry.get("replay_buffer_kwargs", "None")) == (her if goal else None), env_id
+
+        manager = _manager(tmp_path / env_id, None, algo=algo, env_id=env_id, hyperparams=cheap, device="cpu", verbose=0)
+        assert manager.config == str(hyperparams_dir() / f"{algo}.yml")
+        model, saved = manager.setup_experiment()
+        assert type(model) is algorithm, env_id
+        # what the run records: the file's entry with the overrides on top
+        assert saved == {**entry, **cheap}, env_id
+        if goal and "buffer_size" in entry:
+            assert type(model.replay_buffer).__name__ == entry["replay_buffer_class"], env_id
+        model.env.close()
+
+
 # ------------------------------------------------------------------------------------- sampler and converter
 def _trial(study: optuna.Study | None = None) -> optuna.Trial:
     return (study or optuna.create_study(direction="maximize", sampler=optuna.samplers.RandomSampler(seed=0))).ask()
@@ -416,14 +467,14 @@ def test_trial_callback_reports_the_success_rate_in_sb3_dex_trials_and_prunes(ou
 
 
 # --------------------------------------------------------------------- ExperimentManager, in this process
-def _manager(tmp_path: Path, conf: Path | None, **kwargs) -> object:
+def _manager(tmp_path: Path, conf: Path | None, algo: str = "dex", env_id: str = "PointPickPlace-v0", **kwargs: object) -> Any:
     register_all()
     from rl_zoo3.exp_manager import ExperimentManager
 
     return ExperimentManager(
         argparse.Namespace(),
-        "dex",
-        "PointPickPlace-v0",
+        algo,
+        env_id,
         str(tmp_path / "logs"),
         config=None if conf is None else str(conf),
         **kwargs,
@@ -499,7 +550,7 @@ def test_wheel_ships_the_startup_files_and_the_yaml_files(wheel):
         recorded = {line.split(",")[0] for line in archive.read(record).decode().splitlines()}
         assert archive.read("sb3_dex_zoo.pth").decode() == "import _sb3_dex_zoo_hook; _sb3_dex_zoo_hook.install()\n"
         assert archive.read("sb3_dex_zoo.start").decode() == "_sb3_dex_zoo_hook:install\n"
-        for name in ("dex", "ddpg", "td3", "sac"):
+        for name in (path.stem for path in hyperparams_dir().glob("*.yml")):
             assert (
                 archive.read(f"sb3_dex/zoo_hyperparams/{name}.yml") == (ROOT / "zoo_hyperparams" / f"{name}.yml").read_bytes()
             )

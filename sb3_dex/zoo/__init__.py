@@ -12,7 +12,8 @@ from pathlib import Path
 
 
 def hyperparams_dir() -> Path:
-    """The folder of the tuned hyperparameter files (``dex.yml``, ``ddpg.yml``, ``td3.yml``, ``sac.yml``).
+    """The folder of the packaged hyperparameter files: ``<algo>.yml`` for DEX and every baseline, and ``ddpg.yml``,
+    ``td3.yml``, ``sac.yml`` for SB3's own classes.
 
     Inside the installed package (``sb3_dex/zoo_hyperparams``, copied there when the wheel is built), else the
     repository's top-level ``zoo_hyperparams`` (source checkouts and editable installs).

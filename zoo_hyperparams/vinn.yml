@@ -1,0 +1,44 @@
+# VINN (kNN regression over the demonstration states, used as the policy) on the ten surgical tasks. Nothing is
+# trained: n_timesteps is not used.
+#
+# Settings: 100 demonstrations collected from each task's scripted expert. Everything else is the class's default.
+# Observations are normalised inside the policy (statistics of the demo states), so no entry uses rl-zoo3's
+# `normalize`.
+#
+#   python -m rl_zoo3.train --algo vinn --env NeedlePick-v0            (this file is the default for --algo vinn)
+
+ECMReach-v0: &goal-task
+  n_timesteps: !!float 1e5
+  policy: MultiInputPolicy
+  n_demos: 100
+  monitor_kwargs: "dict(info_keywords=('is_success',))"
+
+MisOrient-v0:
+  <<: *goal-task
+
+StaticTrack-v0:
+  <<: *goal-task
+
+NeedleReach-v0:
+  <<: *goal-task
+
+GauzeRetrieve-v0:
+  <<: *goal-task
+
+NeedlePick-v0:
+  <<: *goal-task
+
+PegTransfer-v0:
+  <<: *goal-task
+
+NeedleRegrasp-v0:
+  <<: *goal-task
+
+BiPegTransfer-v0:
+  <<: *goal-task
+
+# Plain Box observations, dense reward, 500-step episodes: no HER, no success flag.
+ActiveTrack-v0:
+  n_timesteps: !!float 1e5
+  policy: MlpPolicy
+  n_demos: 100
