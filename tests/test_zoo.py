@@ -689,7 +689,9 @@ def test_sb3_dex_zoo_wrapper_trains_from_the_source_tree_without_the_hook(workdi
     arguments = zoo_args(toy_conf, "-n", "100", "--eval-freq", "-1")
     result = run(sys.executable, "-m", "sb3_dex.zoo", "train", *arguments, cwd=cwd, env=env)
     assert "Saving to logs/dex/PointPickPlace-v0_1" in result.stdout
-    assert "python -m sb3_dex.zoo train" in (run_folders(cwd / "logs")[0] / "PointPickPlace-v0" / "command.txt").read_text()
+    # rl-zoo3 records sys.orig_argv, which starts with this interpreter's path (python, python3, ...)
+    command = (run_folders(cwd / "logs")[0] / "PointPickPlace-v0" / "command.txt").read_text()
+    assert command.startswith(f"{sys.executable} -m sb3_dex.zoo train --algo dex")
 
 
 def test_baselines_are_registered_under_their_own_names():
