@@ -373,6 +373,8 @@ def test_demos_cli_checks_before_collecting(tmp_path, monkeypatch, capsys):
     assert "cannot write to the folder" in capsys.readouterr().err
     assert demos_cli.main(["collect", "--env", "NoSuchTask-v0", "-o", str(tmp_path / "d.npz")]) == 2
     assert "--env must be a registered gymnasium id, got 'NoSuchTask-v0'" in capsys.readouterr().err
+    assert demos_cli.main(["collect", "--env", BOX, "-o", str(tmp_path / "d.npz"), "--env-kwargs", '{"bogus": 1}']) == 2
+    assert 'error: --env-kwargs {"bogus": 1} are not arguments of PointTrack-v0' in capsys.readouterr().err
     for bad in (["-n", "0"], ["--seed", "-1"], ["--env-kwargs", "[1]"]):
         with pytest.raises(SystemExit) as exit_:
             demos_cli.main(["collect", "--env", BOX, "-o", str(tmp_path / "d.npz"), *bad])

@@ -87,8 +87,22 @@ def _check_usage(args: argparse.Namespace) -> None:
         _import_tasks()
         import_modules("--gym-packages", args.gym_packages)
         check_env_id("--env", args.env)
+        _check_env_kwargs(args.env, args.env_kwargs)
     if args.command in ("collect", "convert"):
         check_writable(args.output)
+
+
+
+def _check_env_kwargs(env_id: str, env_kwargs: dict) -> None:
+    """Make the env once with ``env_kwargs``: an argument it does not take fails here, not after the first episode."""
+    if not env_kwargs:
+        return
+    import gymnasium as gym
+
+    try:
+        gym.make(env_id, **env_kwargs).close()
+    except TypeError as exc:
+        raise ValueError(f"--env-kwargs {json.dumps(env_kwargs)} are not arguments of {env_id}: {exc}") from exc
 
 
 if __name__ == "__main__":
