@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import functools
 import inspect
+import tempfile
 import time
 from collections import defaultdict
 from collections.abc import Callable
@@ -101,7 +102,11 @@ def main() -> None:
     start = time.perf_counter(), time.process_time()
     model = DEX(env=Monitor(gym.make(args.env), info_keywords=("is_success",)), seed=args.seed, **settings)
     eval_env = Monitor(gym.make(args.env))
-    evaluation = EvalCallback(eval_env, n_eval_episodes=args.eval_episodes, eval_freq=args.eval_freq, verbose=0)
+    # SB3 keeps the success rates of its evaluations only when it writes them to a log folder
+    log_folder = tempfile.mkdtemp(prefix="dex_run_time_")
+    evaluation = EvalCallback(
+        eval_env, n_eval_episodes=args.eval_episodes, eval_freq=args.eval_freq, log_path=log_folder, verbose=1
+    )
     clock.wrap(model, "_ensure_demonstrations", "demo collection")
     clock.wrap(model.env, "step", "env stepping")
     clock.wrap(model, "_sample_action", "action selection")
