@@ -93,7 +93,7 @@ def test_every_method_learns_and_predicts(name, env_id):
     assert np.all(np.abs(actions) <= 1.0)
     goal_env = env_id == GOAL
     demo_buffer = DemoHerReplayBuffer if goal_env else DemoReplayBuffer
-    if name in ("ddpg", "td3", "sac"):
+    if name in ("ddpg_norm", "td3_norm", "sac_norm"):
         # pure RL: HER on the goal env, a plain buffer on the Box env, and no demonstrations anywhere
         assert isinstance(model.replay_buffer, HerReplayBuffer) == goal_env
         assert not isinstance(model.replay_buffer, (DemoHerReplayBuffer, DemoReplayBuffer))
@@ -121,7 +121,7 @@ def test_every_method_trains_on_active_track(name, active_track_demos):
 
 
 @pytest.mark.parametrize(
-    "name, env_id", [(name, GOAL) for name in PRESETS] + [(name, BOX) for name in ("sac", "awac", "bc", "vinn")]
+    "name, env_id", [(name, GOAL) for name in PRESETS] + [(name, BOX) for name in ("sac_norm", "awac", "bc", "vinn")]
 )
 def test_save_load_round_trip(tmp_path, name, env_id):
     model = small(name, gym.make(env_id))
@@ -142,7 +142,7 @@ def test_save_load_round_trip(tmp_path, name, env_id):
     with_env.learn(60, reset_num_timesteps=False)
 
 
-@pytest.mark.parametrize("name", ["ddpgbc", "sqil", "amp", "awac", "bc", "vinn", "td3"])
+@pytest.mark.parametrize("name", ["ddpgbc", "sqil", "amp", "awac", "bc", "vinn", "td3_norm"])
 def test_two_envs_and_vecnormalize(name):
     venv = VecNormalize(make_vec_env(GOAL, n_envs=2, seed=0), norm_reward=False, clip_obs=5.0)
     model = small(name, venv)
@@ -160,9 +160,9 @@ def test_registry_and_presets():
         "dex_ac",
         "dex_ra",
         "dex_bc",
-        "ddpg",
-        "td3",
-        "sac",
+        "ddpg_norm",
+        "td3_norm",
+        "sac_norm",
         "ddpgbc",
         "col",
         "bc",
@@ -171,7 +171,7 @@ def test_registry_and_presets():
         "awac",
         "amp",
     }
-    assert ALGORITHMS["dex_ra"] is DEX and ALGORITHMS["ddpg"] is NormalizedDDPG
+    assert ALGORITHMS["dex_ra"] is DEX and ALGORITHMS["ddpg_norm"] is NormalizedDDPG
     assert PRESETS["dex_ac"][1] == {"guidance": "none"}
     assert PRESETS["dex_ra"][1] == {"guidance": "actor"}
     assert PRESETS["dex_bc"][1] == {"expert_estimator": "bc"}
@@ -183,7 +183,7 @@ def test_registry_and_presets():
         preset("gail")
     # one policy_kwargs dict for several methods: each model keeps its own number of critics
     shared = dict(net_arch=[16])
-    td3, ddpg = (make_model(name, gym.make(BOX), policy_kwargs=shared) for name in ("td3", "ddpg"))
+    td3, ddpg = (make_model(name, gym.make(BOX), policy_kwargs=shared) for name in ("td3_norm", "ddpg_norm"))
     assert (td3.critic.n_critics, ddpg.critic.n_critics, shared) == (2, 1, dict(net_arch=[16]))
 
 
@@ -226,7 +226,7 @@ def test_pure_rl_update_is_sb3s(ours, theirs, extra):
 
 
 def test_ddpg_has_the_reference_extras():
-    model = small("ddpg", gym.make(GOAL))
+    model = small("ddpg_norm", gym.make(GOAL))
     model.learn(100)
     # sparse rewards: the DDPG clip [-1/(1-γ), 0], not DEX's [-5/(1-γ), 0]
     assert model._target_clip_range == pytest.approx((-100.0, 0.0))
@@ -418,9 +418,9 @@ def test_bc_callbacks_see_every_gradient_step():
         ("ddpgbc", dict(bc_weight=-1.0), "bc_weight must be >= 0"),
         ("awac", dict(temperature=0.0), "temperature must be > 0"),
         ("col", dict(pretrain_steps=-1), "pretrain_steps must be >= 0"),
-        ("sac", dict(action_l2=-1.0), "action_l2 must be >= 0"),
+        ("sac_norm", dict(action_l2=-1.0), "action_l2 must be >= 0"),
         ("sqil", dict(demo_batch_size=0), "demo_batch_size must be >= 1"),
-        ("ddpg", dict(target_clip=(0.0, -1.0)), "low < high"),
+        ("ddpg_norm", dict(target_clip=(0.0, -1.0)), "low < high"),
         ("bc", dict(batch_size=0), "batch_size must be >= 1"),
     ],
 )
@@ -452,7 +452,7 @@ def test_demo_methods_need_a_demo_buffer():
 # ------------------------------------------------------------------------------------------- learning (slow)
 def _learnt(name: str, env_id: str, steps: int):
     overrides: dict = dict(seed=0, policy_kwargs=dict(net_arch=[64, 64]))
-    if name not in ("ddpg", "td3", "sac"):
+    if name not in ("ddpg_norm", "td3_norm", "sac_norm"):
         overrides["n_demos"] = 20
     if name == "vinn":
         overrides.pop("policy_kwargs")
