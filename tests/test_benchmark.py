@@ -123,7 +123,7 @@ def _results(folder: Path) -> dict[str, float]:
 
 def test_tiny_sweep_is_killed_resumes_and_reports(tmp_path):
     results = tmp_path / "results"
-    first = _runner(results, "dex,td3", "0-1", jobs=2)
+    first = _runner(results, "dex,td3_norm", "0-1", jobs=2)
     deadline = time.time() + 400
     while not _results(results) and time.time() < deadline:
         time.sleep(0.5)
@@ -133,7 +133,7 @@ def test_tiny_sweep_is_killed_resumes_and_reports(tmp_path):
     done_before = _results(results)
     assert 1 <= len(done_before) < 4
 
-    second = _runner(results, "dex,td3", "0-1", jobs=2)
+    second = _runner(results, "dex,td3_norm", "0-1", jobs=2)
     output, _ = second.communicate(timeout=600)
     assert second.returncode == 0, output
     done_after = _results(results)
@@ -208,7 +208,7 @@ def test_failed_cell_is_recorded_and_does_not_stop_the_sweep(tmp_path):
 
 
 def test_cells_and_presets():
-    cells = make_cells(["dex", "td3"], ["NeedlePick-v0"], [0, 1], n_demos=(10, 100), overrides=({}, {"alpha": 1.0}))
+    cells = make_cells(["dex", "td3_norm"], ["NeedlePick-v0"], [0, 1], n_demos=(10, 100), overrides=({}, {"alpha": 1.0}))
     assert len(cells) == 16 and len({c.name for c in cells}) == 16
     assert Cell.from_dict(cells[3].to_dict()) == cells[3]
     assert len(preset_cells("shard-a")) == 3 * 6 * 3
@@ -327,7 +327,7 @@ def test_an_interrupted_cell_resumes_from_its_last_checkpoint_without_a_warning(
     """The cell is stopped right after its first checkpoint (mid-episode, as a kill would find it); the next run
     continues from there, keeps the first evaluation, and does not warn about the episode the stop cut short."""
     cell = Cell(
-        "td3",
+        "td3_norm",
         "PointPickPlace-v0",
         0,
         steps=1000,
