@@ -3,7 +3,7 @@
 CLI: ``python -m sb3_dex.benchmark run|status|report`` (see ``--help``).
 """
 
-from sb3_dex.benchmark.cells import PRESETS, Cell, make_cells, parse_seeds, parse_tasks, preset_cells
+from sb3_dex.benchmark.cells import SWEEPS, Cell, make_cells, parse_seeds, parse_tasks, preset_cells
 from sb3_dex.benchmark.runner import run_sweep, status
 
-__all__ = ["PRESETS", "Cell", "make_cells", "parse_seeds", "parse_tasks", "preset_cells", "run_sweep", "status"]
+__all__ = ["SWEEPS", "Cell", "make_cells", "parse_seeds", "parse_tasks", "preset_cells", "run_sweep", "status"]

@@ -22,7 +22,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from sb3_dex.benchmark.cells import PRESETS, Cell, make_cells, parse_seeds, parse_tasks, preset_cells
+from sb3_dex.benchmark.cells import SWEEPS, Cell, make_cells, parse_seeds, parse_tasks, preset_cells
 from sb3_dex.benchmark.runner import cpu_count, run_sweep, status
 from sb3_dex.common.checks import check_env_id, check_int, import_modules, int_arg
 from sb3_dex.fileio import check_writable_folder
@@ -151,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     for name in ("run", "status"):
         cmd = sub.add_parser(name, help="run the cells that have no result yet" if name == "run" else "count cells done/left")
-        cmd.add_argument("--preset", choices=sorted(PRESETS), help="a named sweep (Table I shards, table2, alpha, k)")
+        cmd.add_argument("--preset", choices=sorted(SWEEPS), help="a named sweep (Table I shards, table2, alpha, k)")
         cmd.add_argument("--algos", help="comma-separated algorithm presets, e.g. dex,ddpgbc,td3")
         cmd.add_argument("--tasks", help="psm, bipsm, ecm, all, or comma-separated env ids")
         cmd.add_argument("--seeds", help="e.g. 0-4 or 0,3")

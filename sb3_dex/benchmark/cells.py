@@ -133,10 +133,6 @@ SWEEPS: dict[str, tuple[list[str], list[str], list[int], dict[str, Any]]] = {
 }
 
 
-#: the former name of :data:`SWEEPS`, which ``sb3_dex.benchmark`` and its CLI still import
-PRESETS = SWEEPS
-
-
 def preset_cells(name: str, steps: int = 100_000) -> list[Cell]:
     """The cells of the named sweep (a key of :data:`SWEEPS`)."""
     if name not in SWEEPS:
