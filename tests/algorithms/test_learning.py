@@ -1,5 +1,5 @@
 """Learning checks (slow): DEX with 20 demonstrations solves a sparse pick-and-place task that TD3 + HER does not
-solve in the same budget. Run with ``pytest -m slow tests/test_learning.py`` (about 10 minutes on one core)."""
+solve in the same budget. Run with ``pytest -m slow tests/algorithms/test_learning.py`` (about 10 minutes on one core)."""
 
 from __future__ import annotations
 

@@ -10,8 +10,9 @@ import pytest
 
 h5py = pytest.importorskip("h5py")
 
+from small_models import learn_briefly  # noqa: E402
+
 import surgical_envs  # noqa: E402, F401  (registers the tasks)
-from sb3_dex import DEX  # noqa: E402
 from sb3_dex.demos import DemoError, Demonstrations, as_demonstrations, collect_demonstrations  # noqa: E402
 from sb3_dex.demos.hdf5 import load_robomimic  # noqa: E402
 
@@ -157,7 +158,5 @@ def test_not_an_hdf5_file(tmp_path):
 def test_dex_learns_from_an_hdf5_file(tmp_path, reach_demos):
     path = tmp_path / "reach.hdf5"
     write_goal_file(path, reach_demos)
-    model = DEX("MultiInputPolicy", gym.make("NeedleReach-v0"), demonstrations=str(path), learning_starts=50,
-                batch_size=32, buffer_size=2000, seed=0)
-    model.learn(60)
+    model = learn_briefly(gym.make("NeedleReach-v0"), str(path))
     assert model.replay_buffer.n_demo_transitions == reach_demos.n_transitions

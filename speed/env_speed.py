@@ -2,7 +2,7 @@
 
 Usage::
 
-    python benchmarks/env_speed.py [--tasks NeedlePick-v0 PegTransfer-v0] [--seconds 5] [--repeats 3] [--bare-arms]
+    python speed/env_speed.py [--tasks NeedlePick-v0 PegTransfer-v0] [--seconds 5] [--repeats 3] [--bare-arms]
 
 Every task (all of ``surgical_envs.TASKS`` by default; tasks whose module cannot be imported yet are skipped) steps
 uniformly random actions for ``--seconds`` (resetting at episode ends; reset time is measured separately and not

@@ -5,7 +5,7 @@ from __future__ import annotations
 import configparser
 from pathlib import Path
 
-ROOT = Path(__file__).parent.parent
+ROOT = Path(__file__).parents[2]
 ROOTS = {"sb3_dex": ROOT / "sb3_dex", "surgical_envs": ROOT / "envs" / "surgical_envs"}
 
 

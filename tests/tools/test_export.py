@@ -13,13 +13,13 @@ import numpy as np
 import onnxruntime as ort
 import pytest
 import torch as th
+from small_models import small_dex
 from stable_baselines3 import SAC
-from test_run import small_dex
 
 from sb3_dex.export import FORMATS, ExportedPolicy, ExportError, check_export, export_onnx, export_policy
 from sb3_dex.export.cli import main
 
-ROOT = Path(__file__).parent.parent
+ROOT = Path(__file__).parents[2]
 
 
 def _importable(module: str) -> bool:

@@ -23,7 +23,7 @@ from sb3_dex.benchmark.report import load_records, plot_curves, table_one, table
 from sb3_dex.benchmark.runner import Progress
 from sb3_dex.benchmark.train import _Evaluation, evaluate, run_cell
 
-TESTS = Path(__file__).parent
+TESTS = Path(__file__).parents[1]
 TINY = [
     "--tasks",
     "PointPickPlace-v0",

@@ -488,7 +488,7 @@ def test_benchmark_cli_exits_1_when_cells_failed(tmp_path, monkeypatch):
 def test_benchmark_run_where_every_cell_fails_exits_1(tmp_path):
     """A cell that fails in its worker (here: a constructor argument only the model checks) is recorded, the sweep
     says so, and the exit status is 1, not the 0 of a finished sweep."""
-    tests = Path(__file__).parent
+    tests = Path(__file__).parents[1]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tests), os.environ.get("PYTHONPATH", "")])}
     command = [
         sys.executable,
@@ -536,7 +536,7 @@ while True:
 
 @pytest.mark.parametrize("trial", range(2))
 def test_a_model_save_killed_midway_leaves_a_complete_model(tmp_path, trial):
-    tests = Path(__file__).parent
+    tests = Path(__file__).parents[1]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tests), os.environ.get("PYTHONPATH", "")])}
     path = tmp_path / "model.zip"
     saver = subprocess.Popen([sys.executable, "-c", MODEL_SAVER, str(path)], stdout=subprocess.PIPE, text=True, env=env)

@@ -1,7 +1,7 @@
 """Recording demonstrations: the keyboard logic without a GUI, the --controller path, and (slow) the real GUI under Xvfb.
 
 The slow test needs Debian's ``xvfb`` and ``xdotool`` (``apt-get install -y xvfb xdotool``); it is skipped where
-they are missing. Run it with ``pytest -m slow tests/test_record.py``. With ``SB3_DEX_RECORD_SCREENSHOT=PATH`` it
+they are missing. Run it with ``pytest -m slow tests/demos/test_record.py``. With ``SB3_DEX_RECORD_SCREENSHOT=PATH`` it
 also saves its screenshot of the window there (how docs/images/record_teleop.png is made).
 """
 
@@ -155,7 +155,11 @@ def test_keyboard_recording_keeps_successes_and_honours_discard():
     # ended with Enter before the time limit: marked truncated, not terminal
     assert len(demos[0]) < 50 and demos[0].truncations[-1] and not demos[0].terminations.any()
     assert demos.metadata["produced_by"] == {
-        "source": "controller", "seed": 0, "attempts": 3, "discarded": 1, "require_success": True
+        "source": "controller",
+        "seed": 0,
+        "attempts": 3,
+        "discarded": 1,
+        "require_success": True,
     }
     demos.check_spaces(env.observation_space, env.action_space)
 
@@ -206,8 +210,11 @@ def _xvfb():
     if not (shutil.which("Xvfb") and shutil.which("xdotool")):
         pytest.skip("needs Xvfb and xdotool: apt-get install -y xvfb xdotool")
     read, write = os.pipe()
-    server = subprocess.Popen(["Xvfb", "-displayfd", str(write), "-screen", "0", "1280x800x24", "-nolisten", "tcp"],
-                              pass_fds=(write,), stderr=subprocess.DEVNULL)
+    server = subprocess.Popen(
+        ["Xvfb", "-displayfd", str(write), "-screen", "0", "1280x800x24", "-nolisten", "tcp"],
+        pass_fds=(write,),
+        stderr=subprocess.DEVNULL,
+    )
     os.close(write)
     with os.fdopen(read) as handle:
         display = ":" + handle.readline().strip()
@@ -285,14 +292,29 @@ def test_keyboard_recording_in_the_pybullet_window(tmp_path):
 
     server, display = _xvfb()
     out = tmp_path / "teleop.npz"
-    cmd = [sys.executable, "-m", "sb3_dex.demos", "record", "--env", "NeedleReach-v0", "-n", "1", "-o", str(out),
-           "--step-interval", "0.05", "--verbose"]
-    recorder = subprocess.Popen(cmd, env={**os.environ, "DISPLAY": display}, stdout=subprocess.PIPE,
-                                stderr=subprocess.STDOUT, text=True)
+    cmd = [
+        sys.executable,
+        "-m",
+        "sb3_dex.demos",
+        "record",
+        "--env",
+        "NeedleReach-v0",
+        "-n",
+        "1",
+        "-o",
+        str(out),
+        "--step-interval",
+        "0.05",
+        "--verbose",
+    ]
+    recorder = subprocess.Popen(
+        cmd, env={**os.environ, "DISPLAY": display}, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
     window = Window(display, recorder)
     try:
-        subprocess.run(["xdotool", "search", "--sync", "--name", "Bullet"], env=window.env, check=True, timeout=60,
-                       capture_output=True)
+        subprocess.run(
+            ["xdotool", "search", "--sync", "--name", "Bullet"], env=window.env, check=True, timeout=60, capture_output=True
+        )
         window.wait_for("recording 1 episodes", timeout=60)
         # episode 1 (seed 0): a few moves, then z throws it away. Keys pressed while the first episode is
         # still being set up wait in PyBullet's event queue

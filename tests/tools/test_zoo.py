@@ -26,9 +26,9 @@ import numpy as np
 import optuna
 import pytest
 import yaml
+from small_models import small_dex
 from stable_baselines3 import DDPG, SAC, TD3
 from stable_baselines3.common.env_util import make_vec_env
-from test_run import small_dex
 
 import surgical_envs
 from sb3_dex import DEX
@@ -38,7 +38,7 @@ from sb3_dex.zoo.callbacks import SuccessTrialEvalCallback
 from sb3_dex.zoo.plugin import EXTENSIONS
 from sb3_dex.zoo.tuning import TuningBase, convert_params, merge_tuned, sample_params, tuning
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 TESTS = ROOT / "tests"
 GOAL_TASKS = sorted(set(surgical_envs.TASKS) - {"ActiveTrack-v0"})
 #: keys that rl-zoo3 consumes itself (the rest go to the algorithm's constructor)

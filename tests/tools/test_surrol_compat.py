@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 from gymnasium import spaces
 from gymnasium.envs.registration import registry
+from small_models import FAST
 from stable_baselines3.common.callbacks import EvalCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import SubprocVecEnv
-from test_run import FAST
 
 from sb3_dex import DEX
 from sb3_dex.compat import surrol as adapter
@@ -29,7 +29,7 @@ from sb3_dex.compat.surrol import (
     restore_numpy_aliases,
 )
 
-FAKE_ROOT = Path(__file__).parent / "fake_surrol"
+FAKE_ROOT = Path(__file__).parents[1] / "fake_surrol"
 
 #: task -> (observation size or None for a plain Box env, goal size, action size), from SurRoL
 DIMS = {

@@ -5,7 +5,7 @@ k 5, a 1e5 replay buffer) and the evaluation of ``scripts/train.sh`` (20 episode
 thread, and prints the wall and CPU time of each part and the final success rate. The parts are timed by wrapping
 the model's own methods, so the run is the one ``learn()`` makes.
 
-    python benchmarks/dex_run_time.py --env NeedlePick-v0 --steps 100000 [--update-loop fast|reference]
+    python speed/dex_run_time.py --env NeedlePick-v0 --steps 100000 [--update-loop fast|reference]
 
 To compare against an earlier release, run this script with that release's source first on the path (a git
 worktree of it, ``PYTHONPATH=<worktree>:<worktree>/envs``) and without ``--update-loop``; runs side by side on the two

@@ -8,6 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from small_models import assert_same_networks
 from stable_baselines3 import DDPG, SAC, TD3, HerReplayBuffer
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.envs import BitFlippingEnv
@@ -218,11 +219,7 @@ def test_pure_rl_update_is_sb3s(ours, theirs, extra):
         **extra,
     )
     model.learn(200)
-    sb3_params = sb3.policy.state_dict()
-    params = {k: v for k, v in model.policy.state_dict().items() if "normalizer" not in k}
-    assert set(sb3_params) == set(params)
-    for key, value in sb3_params.items():
-        assert th.equal(value, params[key]), key
+    assert_same_networks(sb3, model)
 
 
 def test_ddpg_has_the_reference_extras():

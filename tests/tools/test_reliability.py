@@ -17,7 +17,7 @@ import pytest
 from sb3_dex.demos import DemoError, Demonstrations
 from sb3_dex.fileio import atomic_write
 
-TESTS = Path(__file__).parent
+TESTS = Path(__file__).parents[1]
 
 # Rewrites `path` forever; version v has v episodes whose actions all equal v, and metadata recording v.
 DEMO_WRITER = textwrap.dedent(

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 DOCS = ROOT / "docs"
 
 pytest.importorskip("sphinx")
@@ -80,7 +80,7 @@ def test_every_not_executed_entry_names_a_block():
 @pytest.fixture(scope="module")
 def example_files(tmp_path_factory) -> Path:
     """A folder with the files the examples name: a SurRoL-style file, a robomimic-style file."""
-    sys.path.insert(0, str(Path(__file__).parent))
+    sys.path.insert(0, str(Path(__file__).parents[1] / "demos"))
     from test_demos import _surrol_style_file
     from test_hdf5 import write_goal_file
 

@@ -7,8 +7,8 @@ update loop (the default) and with its reference loop (SB3's sampling and update
 Rounds alternate between the models so that machine noise hits all alike; the medians and the ratios to TD3 + HER
 are printed.
 
-    python benchmarks/dex_throughput.py --env NeedlePick-v0 --rounds 10 --steps 200
-    python benchmarks/dex_throughput.py --algos ddpgbc,ddpgbc_reference,ddpg_norm,ddpg_norm_reference
+    python speed/dex_throughput.py --env NeedlePick-v0 --rounds 10 --steps 200
+    python speed/dex_throughput.py --algos ddpgbc,ddpgbc_reference,ddpg_norm,ddpg_norm_reference
 """
 
 from __future__ import annotations

@@ -22,7 +22,7 @@ from sb3_dex.demos import (
     find_expert,
 )
 
-TESTS = Path(__file__).parent
+TESTS = Path(__file__).parents[1]
 
 
 def test_collect_keeps_successful_episodes_with_metadata():

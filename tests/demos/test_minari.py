@@ -8,14 +8,14 @@ import pytest
 
 minari = pytest.importorskip("minari")
 from minari.data_collector import EpisodeBuffer  # noqa: E402
+from small_models import learn_briefly  # noqa: E402
 
 import surgical_envs  # noqa: E402, F401  (registers the tasks)
-from sb3_dex import DEX  # noqa: E402
 from sb3_dex.demos import DemoError, Demonstrations, as_demonstrations, collect_demonstrations  # noqa: E402
 from sb3_dex.demos.minari import from_minari, to_minari  # noqa: E402
 
 # the dataset fields Minari asks for; absent, it warns about each
-CREDITS = {"author": "sb3_dex tests", "author_email": "tests@example.org", "code_permalink": "tests/test_minari.py"}
+CREDITS = {"author": "sb3_dex tests", "author_email": "tests@example.org", "code_permalink": "tests/demos/test_minari.py"}
 
 
 @pytest.fixture(autouse=True)
@@ -134,8 +134,9 @@ def test_unknown_dataset_names_the_local_ones(reach_demos):
 def test_unsupported_spaces_are_refused():
     env = gym.make("CartPole-v1")
     obs, _ = env.reset(seed=0)
-    buffer = EpisodeBuffer(id=0, observations=np.stack([obs, obs]), actions=[0], rewards=[1.0], terminations=[False],
-                           truncations=[True], infos={})
+    buffer = EpisodeBuffer(
+        id=0, observations=np.stack([obs, obs]), actions=[0], rewards=[1.0], terminations=[False], truncations=[True], infos={}
+    )
     minari.create_dataset_from_buffers(
         "cartpole-v0", [buffer], env=env, eval_env=env, algorithm_name="x", description="x", **CREDITS
     )
@@ -151,7 +152,5 @@ def test_demos_for_another_env_are_refused(reach_demos):
 def test_dex_learns_from_a_minari_dataset(reach_demos):
     to_minari(reach_demos, "reach-expert-v0", **CREDITS)
     env = gym.make("NeedleReach-v0")
-    model = DEX("MultiInputPolicy", env, demonstrations="minari:reach-expert-v0", learning_starts=50, batch_size=32,
-                buffer_size=2000, seed=0)
-    model.learn(60)
+    model = learn_briefly(env, "minari:reach-expert-v0")
     assert model.replay_buffer.n_demo_transitions == reach_demos.n_transitions

@@ -8,6 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from small_models import assert_same_networks, small_dex
 from stable_baselines3 import TD3, HerReplayBuffer
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.envs import BitFlippingEnv
@@ -16,13 +17,6 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_dex import DEX, DemoHerReplayBuffer, DemoReplayBuffer
 from sb3_dex.demos import DemoError, Demonstrations, collect_demonstrations
-
-FAST = dict(learning_starts=50, batch_size=32, demo_batch_size=32, train_freq=25, gradient_steps=5, buffer_size=5000)
-
-
-def small_dex(env, **kwargs) -> DEX:
-    params = {**FAST, "policy_kwargs": dict(net_arch=[32, 32]), "seed": 0, **kwargs}
-    return DEX("MultiInputPolicy" if isinstance(env.observation_space, gym.spaces.Dict) else "MlpPolicy", env, **params)
 
 
 def test_parity_with_td3_her_when_alpha_is_zero(bitflip_demos):
@@ -51,11 +45,7 @@ def test_parity_with_td3_her_when_alpha_is_zero(bitflip_demos):
         policy_kwargs=dict(net_arch=[64, 64], n_critics=2, input_keys="all", normalize_observations=False),
     )
     dex.learn(300)
-    td3_params = td3.policy.state_dict()
-    dex_params = {k: v for k, v in dex.policy.state_dict().items() if "normalizer" not in k}
-    assert set(td3_params) == set(dex_params)
-    for name, value in td3_params.items():
-        assert th.equal(value, dex_params[name]), name
+    assert_same_networks(td3, dex)
 
 
 class FixedExpert:
