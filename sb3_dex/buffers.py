@@ -242,8 +242,7 @@ class _DemoStoreMixin:
         if not next_actions:
             index = np.random.randint(0, self.n_demo_transitions, size=batch_size)
             return self._sample_store(index, env, relabel=True)[0]
-        if len(self._demo_candidates) == 0:
-            raise RuntimeError("every demonstration episode has a single step: no transition has a next action")
+        self._check_next_actions()
         index = np.random.choice(self._demo_candidates, size=batch_size, replace=True)
         return self._with_next_actions(*self._sample_store(index, env, relabel=True))
 
@@ -272,6 +271,16 @@ class _DemoStoreMixin:
         if self.demo_store is None:
             raise RuntimeError("the buffer holds no demonstrations: call add_demonstrations() first")
 
+    def _check_next_actions(self) -> None:
+        if len(self._demo_candidates) == 0:
+            raise RuntimeError("every demonstration episode has a single step: no transition has a next action")
+
+    def _demo_share(self) -> float:
+        """The probability that a replay row is a demo transition: demos and stored agent transitions alike (the open
+        episodes, not yet sampleable, are a negligible part of the proportion)."""
+        n_agent = self.size() * self.n_envs  # type: ignore[attr-defined]
+        return self.n_demo_transitions / (self.n_demo_transitions + n_agent)
+
     def _with_next_actions(self, samples: Samples, order: np.ndarray) -> DemoSamples:
         assert self.demo_store is not None
         next_actions = self.demo_store.to_torch(self.demo_store.actions[self._demo_next_index[order], 0])
@@ -281,10 +290,7 @@ class _DemoStoreMixin:
         """Draw each element uniformly from agent and demo transitions together."""
         if not self.demo_in_replay or self.demo_store is None:
             return self.sample_agent(batch_size, env)
-        # stored agent transitions (the open episodes, not yet sampleable, are a negligible part of the proportion)
-        n_agent = self.size() * self.n_envs  # type: ignore[attr-defined]
-        n_demo = self.n_demo_transitions
-        from_demos = int(np.random.binomial(batch_size, n_demo / (n_demo + n_agent)))
+        from_demos = int(np.random.binomial(batch_size, self._demo_share()))
         if from_demos == 0:
             return self.sample_agent(batch_size, env)
         demo_part = self.demo_store.sample(from_demos, env=env)  # type: ignore[call-arg]
@@ -297,9 +303,7 @@ class _DemoStoreMixin:
         distributed as one ``sample(batch_size)``, demonstrations mixed in as there."""
         n_demo = np.zeros(n_batches, dtype=np.int64)
         if self.demo_in_replay and self.demo_store is not None:
-            n_agent = self.size() * self.n_envs  # type: ignore[attr-defined]
-            share = self.n_demo_transitions / (self.n_demo_transitions + n_agent)
-            n_demo = np.random.binomial(batch_size, share, size=n_batches)
+            n_demo = np.random.binomial(batch_size, self._demo_share(), size=n_batches)
         parts = self._agent_parts(batch_size - n_demo, env)
         if n_demo.sum():
             parts += self._store_parts(np.arange(self.n_demo_transitions), n_demo, env)
@@ -311,9 +315,9 @@ class _DemoStoreMixin:
         """``n_batches`` demo minibatches drawn in one go: minibatch ``i`` (rows ``[i·B, (i+1)·B)``) is distributed as
         one ``sample_demos(batch_size, env, next_actions)``."""
         self._check_demos()
+        if next_actions:
+            self._check_next_actions()
         pool = self._demo_candidates if next_actions else np.arange(self.n_demo_transitions)
-        if len(pool) == 0:
-            raise RuntimeError("every demonstration episode has a single step: no transition has a next action")
         parts = self._store_parts(pool, np.full(n_batches, batch_size), env)
         if next_actions:
             parts = [part._replace(samples=self._with_next_actions(part.samples, part.rows)) for part in parts]

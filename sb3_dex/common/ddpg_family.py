@@ -30,7 +30,7 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.policies import ContinuousCritic
-from stable_baselines3.common.utils import polyak_update
+from stable_baselines3.common.utils import obs_as_tensor, polyak_update
 from stable_baselines3.td3.td3 import TD3
 from torch.nn import functional as F
 from torch.utils._foreach_utils import _get_fused_kernels_supported_devices
@@ -168,8 +168,7 @@ class DDPGFamily(NormalizedOffPolicyMixin, TD3):
                 target_q_values = target_q_values - term(next_actions)
             if target_clip is not None:
                 target_q_values = target_q_values.clamp(*target_clip)
-            log.add(target_q_mean=target_q_values.mean())
-            log.add_range(target_q=target_q_values)
+            log.add_summary(target_q=target_q_values)
         losses = [
             F.mse_loss(current_q, target_q_values) for current_q in q_values(self.critic, data.observations, data.actions)
         ]
@@ -177,13 +176,13 @@ class DDPGFamily(NormalizedOffPolicyMixin, TD3):
 
     def _target_actions(self, data: Any) -> th.Tensor:
         """``π'(s') + ε`` with TD3's clipped smoothing noise ε, in [-1, 1]."""
+        next_actions = self.actor_target.mu(data.next_observations)
         noise_is_zero = self.target_policy_noise == 0 or self.target_noise_clip == 0
-        if self.update_loop == "fast" and noise_is_zero:
-            return self.actor_target.mu(data.next_observations).clamp(-1, 1)
-        # drawn even when clipped to zero: SB3 does, and the reference loop keeps its random stream
-        noise = data.actions.clone().data.normal_(0, self.target_policy_noise)
-        noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
-        return (self.actor_target.mu(data.next_observations) + noise).clamp(-1, 1)
+        if self.update_loop == "reference" or not noise_is_zero:
+            # drawn even when clipped to zero in the reference loop: SB3 does, and it keeps SB3's random stream
+            noise = data.actions.clone().data.normal_(0, self.target_policy_noise)
+            next_actions = next_actions + noise.clamp(-self.target_noise_clip, self.target_noise_clip)
+        return next_actions.clamp(-1, 1)
 
     def _actor_step(self, data: Any, term: ActorTerm | None = None) -> th.Tensor:
         """One actor update on :meth:`_actor_loss` plus ``term(π(s))``."""
@@ -222,13 +221,8 @@ class DDPGFamily(NormalizedOffPolicyMixin, TD3):
             return super()._sample_action(learning_starts, action_noise, n_envs)
         if self.policy.training:
             self.policy.set_training_mode(False)
-        observations = self._last_obs
         with th.no_grad():
-            if isinstance(observations, dict):
-                obs_tensor: Any = {key: th.as_tensor(value, device=self.device) for key, value in observations.items()}
-            else:
-                obs_tensor = th.as_tensor(observations, device=self.device)
-            scaled_action = self.actor(obs_tensor).cpu().numpy()
+            scaled_action = self.actor(obs_as_tensor(self._last_obs, self.device)).cpu().numpy()  # type: ignore[arg-type]
         if action_noise is not None:
             scaled_action = np.clip(scaled_action + action_noise(), -1, 1)
         return self.policy.unscale_action(scaled_action), scaled_action

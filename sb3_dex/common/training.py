@@ -46,16 +46,16 @@ class TrainLog:
     def __init__(self, prefix: str = "") -> None:
         self.prefix = prefix
         self.values: defaultdict[str, list[float | th.Tensor]] = defaultdict(list)
-        self.ranges: defaultdict[str, list[th.Tensor]] = defaultdict(list)
+        self.summaries: defaultdict[str, list[th.Tensor]] = defaultdict(list)
 
     def add(self, **values: float | th.Tensor) -> None:
         for key, value in values.items():
             self.values[self.prefix + key].append(value.detach() if isinstance(value, th.Tensor) else float(value))
 
-    def add_range(self, **values: th.Tensor) -> None:
-        """Track the smallest and largest element of ``values`` (recorded as ``train/<key>_min`` and ``_max``)."""
+    def add_summary(self, **values: th.Tensor) -> None:
+        """Keep every element of ``values`` (recorded as ``train/<key>_mean``, ``_min`` and ``_max`` over the call)."""
         for key, value in values.items():
-            self.ranges[self.prefix + key].append(th.stack(th.aminmax(value.detach())))
+            self.summaries[self.prefix + key].append(value.detach())
 
     def record(self, logger: Logger, **latest: Any) -> None:
         """Record the means, plus ``latest`` values as they are (e.g. ``n_updates``, excluded from tensorboard)."""
@@ -63,10 +63,12 @@ class TrainLog:
             logger.record(f"train/{key}", value, exclude="tensorboard" if key == "n_updates" else None)
         for key, values in self.values.items():
             logger.record(f"train/{key}", _mean(values))
-        for key, ranges in self.ranges.items():
-            low_high = th.stack(ranges)
-            logger.record(f"train/{key}_min", low_high[:, 0].min().item())
-            logger.record(f"train/{key}_max", low_high[:, 1].max().item())
+        for key, tensors in self.summaries.items():
+            everything = th.cat([tensor.flatten() for tensor in tensors])
+            low, high = th.aminmax(everything)
+            logger.record(f"train/{key}_mean", everything.mean().item())
+            logger.record(f"train/{key}_min", low.item())
+            logger.record(f"train/{key}_max", high.item())
 
 
 def _mean(values: list[float | th.Tensor]) -> float:
