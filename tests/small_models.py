@@ -10,6 +10,28 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_dex import DEX
 
+#: the benchmark CLI's settings of a tiny sweep on the toy pick-and-place task (seconds per cell)
+TINY = [
+    "--tasks",
+    "PointPickPlace-v0",
+    "--steps",
+    "1500",
+    "--n-demos",
+    "2",
+    "--eval-every",
+    "500",
+    "--eval-episodes",
+    "3",
+    "--set",
+    "learning_starts=300",
+    "--set",
+    "gradient_steps=5",
+    "--set",
+    "batch_size=32",
+    "--gym-packages",
+    "toy_envs",
+]
+
 FAST = dict(learning_starts=50, batch_size=32, demo_batch_size=32, train_freq=25, gradient_steps=5, buffer_size=5000)
 
 

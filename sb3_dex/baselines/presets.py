@@ -16,6 +16,7 @@ from __future__ import annotations
 import copy
 from typing import Any
 
+import gymnasium as gym
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.type_aliases import GymEnv
@@ -85,6 +86,9 @@ def make_model(name: str, env: GymEnv | str, policy: str | None = None, **overri
     :return: the model, not yet trained
     """
     cls, kwargs = preset(name, **overrides)
+    if isinstance(env, str):
+        # made here, as SB3 would make it, so that its observation space picks the policy
+        env = gym.make(env)
     if policy is None:
         dict_obs = isinstance(getattr(env, "observation_space", None), spaces.Dict)
         policy = "MultiInputPolicy" if dict_obs else "MlpPolicy"

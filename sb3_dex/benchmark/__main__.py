@@ -4,6 +4,7 @@ Examples::
 
     python -m sb3_dex.benchmark run --preset shard-a --jobs 2
     python -m sb3_dex.benchmark run --algos dex,ddpgbc,td3 --tasks psm --seeds 0-4 --steps 100000 --jobs 2
+    python -m sb3_dex.benchmark run --preset shard-d --lockstep 2 --jobs 2
     python -m sb3_dex.benchmark status --preset shard-a
     python -m sb3_dex.benchmark report --results results --out docs/results
 
@@ -172,6 +173,14 @@ def main(argv: list[str] | None = None) -> int:
             cmd.add_argument("--jobs", type=int_arg(1), default=min(2, cpu_count()), help="parallel worker processes")
             cmd.add_argument("--backend", choices=("local", "ray"), default="local")
             cmd.add_argument("--demo-cache", type=Path, default=None, help="demo cache folder (default <results>/demos)")
+            cmd.add_argument(
+                "--lockstep",
+                type=int_arg(1),
+                default=1,
+                metavar="K",
+                help="train up to K cells that differ only by seed as one lockstep group in one worker (DDPG-family "
+                "methods; see docs/benchmark.md); default 1: every cell alone",
+            )
     report = sub.add_parser("report", help="aggregate result files into tables and plots")
     report.add_argument("--results", type=Path, nargs="+", default=[Path("results")])
     report.add_argument("--out", type=Path, default=Path("docs/results"), help="output stem: <out>.md, <out>_*.png")
@@ -212,6 +221,7 @@ def main(argv: list[str] | None = None) -> int:
             backend=args.backend,
             demo_cache=args.demo_cache,
             gym_packages=args.gym_packages,
+            lockstep=args.lockstep,
         )
     except KeyboardInterrupt:
         print("interrupted: finished cells are kept, running ones resume from their last checkpoint on the next run")

@@ -8,6 +8,7 @@ killed cell resumes from its last evaluation instead of starting over.
 
 from __future__ import annotations
 
+import hashlib
 import inspect
 import json
 import logging
@@ -19,9 +20,10 @@ import subprocess
 import time
 import warnings
 import zipfile
+from collections.abc import Sequence
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -32,7 +34,9 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from sb3_dex.baselines.presets import preset
 from sb3_dex.benchmark.cells import Cell, result_path
+from sb3_dex.common.ddpg_family import DDPGFamily
 from sb3_dex.fileio import atomic_save, atomic_write_json
+from sb3_dex.lockstep import Lockstep
 
 logger = logging.getLogger("sb3_dex.benchmark")
 #: what reading a damaged checkpoint raises (json, zipfile, pickle and torch's readers)
@@ -125,9 +129,7 @@ def run_cell(cell: Cell, results: Path, demo_cache: Path | None = None) -> dict[
                 shutil.rmtree(partial, ignore_errors=True)
 
         def checkpoint(trained: BaseAlgorithm, points: list[list[float]]) -> None:
-            atomic_save(partial / "model.zip", trained.save)
-            if isinstance(trained, OffPolicyAlgorithm) and trained.replay_buffer is not None:
-                atomic_save(partial / "replay_buffer.pkl", trained.save_replay_buffer)
+            _save_checkpoint(trained, partial)
             atomic_write_json(progress_file, {"curve": points, "wall_time_s": elapsed_before + time.time() - started})
 
         remaining = cell.steps - (int(curve[-1][0]) if curve else 0)
@@ -138,11 +140,19 @@ def run_cell(cell: Cell, results: Path, demo_cache: Path | None = None) -> dict[
     finally:
         env.close()
         eval_env.close()
-    record = {
+    record = _record(cell, curve, elapsed_before + time.time() - started)
+    atomic_write_json(result_path(results, cell), record)
+    shutil.rmtree(partial, ignore_errors=True)
+    return record
+
+
+def _record(cell: Cell, curve: list[list[float]], wall_time_s: float, **extra: Any) -> dict[str, Any]:
+    """A cell's result record."""
+    return {
         "cell": cell.to_dict(),
         "score": curve[-1][1],
         "curve": curve,
-        "wall_time_s": round(elapsed_before + time.time() - started, 1),
+        "wall_time_s": round(wall_time_s, 1),
         "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "host": {
             "name": socket.gethostname(),
@@ -152,10 +162,94 @@ def run_cell(cell: Cell, results: Path, demo_cache: Path | None = None) -> dict[
         },
         "git_revision": git_revision(),
         "versions": package_versions(),
+        **extra,
     }
-    atomic_write_json(result_path(results, cell), record)
+
+
+def run_group(cells: Sequence[Cell], results: Path, demo_cache: Path | None = None) -> list[dict[str, Any]]:
+    """Train ``cells`` (one method, task and settings; different seeds) as one :class:`~sb3_dex.lockstep.Lockstep`
+    group; write each cell's result file (the format of :func:`run_cell`'s, plus a ``lockstep`` entry naming the
+    group) and return the records.
+
+    The group checkpoints every run when all of them have been evaluated at a step, into a new folder that
+    ``progress.json`` then points to, so a killed group resumes from its last complete checkpoint.
+    """
+    started = time.time()
+    partial = results / "partial" / group_name(cells)
+    envs = [gym.make(cell.task) for cell in cells]
+    eval_envs = [gym.make(cell.task) for cell in cells]
+    curves: list[list[list[float]]] = [[] for _ in cells]
+    elapsed_before = 0.0
+    try:
+        # the runner groups only methods that lockstep groups take (runner.lockstep_jobs)
+        group = Lockstep.build(
+            lambda index, seed: cast(DDPGFamily, build_model(cells[index], envs[index], demo_cache)), [c.seed for c in cells]
+        )
+        if (partial / "progress.json").exists():
+            try:
+                curves, elapsed_before, models = _resume_group(cells, group.models, partial, envs)
+                group = Lockstep(models, vectorize=group.vectorize, streams=group.streams)
+            except CHECKPOINT_DAMAGE as exc:
+                logger.warning(
+                    "%s: the checkpoint in %s is damaged (%s); starting the group over.", cells[0].name, partial, exc
+                )
+                shutil.rmtree(partial, ignore_errors=True)
+                curves = [[] for _ in cells]
+
+        def checkpoint(trained: BaseAlgorithm, points: list[list[float]]) -> None:
+            step = int(points[-1][0])
+            if any(not curve or int(curve[-1][0]) != step for curve in curves):
+                return  # the other runs are evaluated at this step later in the same iteration
+            folder = partial / f"step{step}"
+            for cell, model in zip(cells, group.models, strict=True):
+                _save_checkpoint(model, folder / cell.name)
+            progress = {"step": step, "curves": curves, "wall_time_s": elapsed_before + time.time() - started}
+            atomic_write_json(partial / "progress.json", progress)
+            for old in partial.glob("step*"):
+                if old != folder:
+                    shutil.rmtree(old, ignore_errors=True)
+
+        done = int(curves[0][-1][0]) if curves[0] else 0
+        if cells[0].steps > done:
+            callbacks = [
+                _Evaluation(cell, eval_env, curve, checkpoint)
+                for cell, eval_env, curve in zip(cells, eval_envs, curves, strict=True)
+            ]
+            group.learn(cells[0].steps - done, callbacks=callbacks, reset_num_timesteps=done == 0)
+        for cell, model, eval_env, curve in zip(cells, group.models, eval_envs, curves, strict=True):
+            if not curve or curve[-1][0] < cell.steps:
+                curve.append([cell.steps, evaluate(model, eval_env, cell.eval_episodes, _eval_seed(cell))])
+    finally:
+        for env in (*envs, *eval_envs):
+            env.close()
+    origin = {"group": [cell.name for cell in cells], "vectorized": group.vectorize}
+    records = [
+        _record(cell, curve, elapsed_before + time.time() - started, lockstep=origin)
+        for cell, curve in zip(cells, curves, strict=True)
+    ]
+    for cell, record in zip(cells, records, strict=True):
+        atomic_write_json(result_path(results, cell), record)
     shutil.rmtree(partial, ignore_errors=True)
-    return record
+    return records
+
+
+def group_name(cells: Sequence[Cell]) -> str:
+    """The name of a lockstep group's checkpoint folder (the same cells give the same name)."""
+    digest = hashlib.sha256("\n".join(cell.name for cell in cells).encode()).hexdigest()[:8]
+    return f"lockstep__{cells[0].recorded_algo}__{cells[0].task}__{len(cells)}runs__{digest}"
+
+
+def _resume_group(
+    cells: Sequence[Cell], fresh: Sequence[BaseAlgorithm], partial: Path, envs: Sequence[gym.Env]
+) -> tuple[list[list[list[float]]], float, list[Any]]:
+    """The curves, wall time and models of a group's last complete checkpoint."""
+    progress = json.loads((partial / "progress.json").read_text())
+    curves = progress["curves"]
+    if not (isinstance(curves, list) and len(curves) == len(cells) and all(curve for curve in curves)):
+        raise ValueError(f"progress.json holds no learning curve per run: {progress!r:.80}")
+    folder = partial / f"step{int(progress['step'])}"
+    models = [_load_checkpoint(model, folder / cell.name, env) for cell, model, env in zip(cells, fresh, envs, strict=True)]
+    return curves, float(progress["wall_time_s"]), models
 
 
 def _resume(model: BaseAlgorithm, partial: Path, env: gym.Env) -> tuple[BaseAlgorithm, list[list[float]], float]:
@@ -163,15 +257,25 @@ def _resume(model: BaseAlgorithm, partial: Path, env: gym.Env) -> tuple[BaseAlgo
     progress = json.loads((partial / "progress.json").read_text())
     if not (isinstance(progress, dict) and isinstance(progress.get("curve"), list) and progress["curve"]):
         raise ValueError(f"progress.json holds no learning curve: {progress!r:.80}")
-    curve, elapsed_before = progress["curve"], float(progress["wall_time_s"])
-    model = type(model).load(partial / "model.zip", env=env, device="cpu")
-    if isinstance(model, OffPolicyAlgorithm) and (partial / "replay_buffer.pkl").exists():
+    return _load_checkpoint(model, partial, env), progress["curve"], float(progress["wall_time_s"])
+
+
+def _save_checkpoint(model: BaseAlgorithm, folder: Path) -> None:
+    atomic_save(folder / "model.zip", model.save)
+    if isinstance(model, OffPolicyAlgorithm) and model.replay_buffer is not None:
+        atomic_save(folder / "replay_buffer.pkl", model.save_replay_buffer)
+
+
+def _load_checkpoint(model: BaseAlgorithm, folder: Path, env: gym.Env) -> BaseAlgorithm:
+    """The model saved in ``folder`` by :func:`_save_checkpoint` (a fresh ``model`` gives its class), on ``env``."""
+    loaded = type(model).load(folder / "model.zip", env=env, device="cpu")
+    if isinstance(loaded, OffPolicyAlgorithm) and (folder / "replay_buffer.pkl").exists():
         with warnings.catch_warnings():
             # The checkpoint is taken mid-episode and the resumed env starts a new one, so closing the
             # stored episode early (what SB3 warns about) is exactly what a resume needs.
             warnings.filterwarnings("ignore", "The last trajectory in the replay buffer will be truncated")
-            model.load_replay_buffer(partial / "replay_buffer.pkl")
-    return model, curve, elapsed_before
+            loaded.load_replay_buffer(folder / "replay_buffer.pkl")
+    return loaded
 
 
 def package_versions() -> dict[str, str]:

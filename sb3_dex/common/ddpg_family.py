@@ -55,6 +55,8 @@ class Minibatch:
     :param demo: a demo batch (DEX: the kNN support set; DDPGBC: its second round), if the method draws one
     :param expert: the estimated expert action ``π̂ᵉ(s)`` at the replay states
     :param expert_next: the estimated expert action ``π̂ᵉ(s')`` at the replay next states
+    :param alpha: DEX's guidance weight α for these steps (in a :class:`~sb3_dex.lockstep.Lockstep` group: one value
+        per run, which may differ between the runs)
     """
 
     n_batches: int
@@ -62,6 +64,7 @@ class Minibatch:
     demo: Any = None
     expert: th.Tensor | None = None
     expert_next: th.Tensor | None = None
+    alpha: float | th.Tensor | None = None
 
     def step(self, index: int) -> Minibatch:
         """The minibatch of gradient step ``index``."""
@@ -117,29 +120,44 @@ class DDPGFamily(NormalizedOffPolicyMixin, TD3):
         self.policy_kwargs = {"n_critics": self.default_n_critics, **self.policy_kwargs}
         super()._setup_model()
         # listed once: walking the modules for them at every soft update costs more than the update itself
-        self._online_parameters = [*self.critic.parameters(), *self.actor.parameters()]
-        self._target_parameters = [*self.critic_target.parameters(), *self.actor_target.parameters()]
+        self._online_parameters: list[th.Tensor] = [*self.critic.parameters(), *self.actor.parameters()]
+        self._target_parameters: list[th.Tensor] = [*self.critic_target.parameters(), *self.actor_target.parameters()]
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_online_parameters", "_target_parameters"]
 
     def train(self, gradient_steps: int, batch_size: int = 128) -> None:
-        self._start_training([self.actor.optimizer, self.critic.optimizer])
-        if self.update_loop == "fast":
-            self._use_fused_optimizers()
-        target_clip = self._critic_target_clip()
+        target_clip = self._prepare_train()
         log = TrainLog()
         for batch in self._minibatches(gradient_steps, batch_size):
             self._n_updates += 1
             self._gradient_step(batch, target_clip, log)
+        self._record_train(log)
+
+    def _prepare_train(self) -> tuple[float, float] | None:
+        """What a ``train()`` call does before its first step; returns the critic target's clip."""
+        self._start_training([self.actor.optimizer, self.critic.optimizer])
+        if self.update_loop == "fast":
+            self._use_fused_optimizers()
+        return self._critic_target_clip()
+
+    def _record_train(self, log: TrainLog) -> None:
+        """Record the figures of a ``train()`` call."""
         log.record(self.logger, n_updates=self._n_updates)
 
     def _gradient_step(self, batch: Minibatch, target_clip: tuple[float, float] | None, log: TrainLog) -> None:
-        """One TD3 step on ``batch``: the critic, then (every ``policy_delay`` steps) the actor and the targets."""
+        """One TD3 step on ``batch``: the critic, then (every ``policy_delay`` steps) the actor and the targets.
+
+        A method that overrides it must also say so in :meth:`_plain_step`."""
         log.add(critic_loss=self._critic_step(batch.replay, target_clip, log, self._target_term(batch)))
         if self._n_updates % self.policy_delay == 0:
             log.add(actor_loss=self._actor_step(batch.replay, self._actor_term(batch, log)))
             self._update_targets()
+
+    def _plain_step(self) -> bool:
+        """Whether the gradient step is :meth:`_gradient_step` above, with the method's terms added only through the
+        hooks (a :class:`~sb3_dex.lockstep.Lockstep` group can then run it for all its runs in one batched call)."""
+        return type(self)._gradient_step is DDPGFamily._gradient_step
 
     # ------------------------------------------------------------------------------ hooks for the methods
     def _draw_minibatches(self, n_batches: int, batch_size: int) -> Minibatch:
@@ -158,7 +176,13 @@ class DDPGFamily(NormalizedOffPolicyMixin, TD3):
     def _critic_step(
         self, data: Any, target_clip: tuple[float, float] | None, log: TrainLog, term: TargetTerm | None = None
     ) -> th.Tensor:
-        """One critic update towards ``r + γ·min Q'(s', π'(s') + ε) - term(π'(s') + ε)``, clipped if asked."""
+        """One critic update on :meth:`_critic_loss`."""
+        return optimize(self.critic.optimizer, self._critic_loss(data, target_clip, log, term))
+
+    def _critic_loss(
+        self, data: Any, target_clip: tuple[float, float] | None, log: TrainLog, term: TargetTerm | None = None
+    ) -> th.Tensor:
+        """The critic's loss towards ``r + γ·min Q'(s', π'(s') + ε) - term(π'(s') + ε)``, clipped if asked."""
         discounts = data.discounts if data.discounts is not None else self.gamma
         with th.no_grad():
             next_actions = self._target_actions(data)
@@ -172,7 +196,7 @@ class DDPGFamily(NormalizedOffPolicyMixin, TD3):
         losses = [
             F.mse_loss(current_q, target_q_values) for current_q in q_values(self.critic, data.observations, data.actions)
         ]
-        return optimize(self.critic.optimizer, losses[0] if len(losses) == 1 else sum(losses))  # type: ignore[arg-type]
+        return losses[0] if len(losses) == 1 else sum(losses)  # type: ignore[return-value]
 
     def _target_actions(self, data: Any) -> th.Tensor:
         """``π'(s') + ε`` with TD3's clipped smoothing noise ε, in [-1, 1]."""
@@ -186,10 +210,12 @@ class DDPGFamily(NormalizedOffPolicyMixin, TD3):
 
     def _actor_step(self, data: Any, term: ActorTerm | None = None) -> th.Tensor:
         """One actor update on :meth:`_actor_loss` plus ``term(π(s))``."""
+        return optimize(self.actor.optimizer, self._guided_actor_loss(data, term))
+
+    def _guided_actor_loss(self, data: Any, term: ActorTerm | None = None) -> th.Tensor:
+        """:meth:`_actor_loss` at the states of ``data``, plus ``term(π(s))``."""
         actor_loss, actions_pi = self._actor_loss(data.observations)
-        if term is not None:
-            actor_loss = actor_loss + term(actions_pi)
-        return optimize(self.actor.optimizer, actor_loss)
+        return actor_loss if term is None else actor_loss + term(actions_pi)
 
     def _actor_loss(self, states: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """``-mean Q(s, π(s)) + action_l2 · mean(π(s)²)`` at the (normalised) ``states``, and the actions ``π(s)``."""

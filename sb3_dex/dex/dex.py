@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any, ClassVar, Literal, TypeVar
+from typing import Any, ClassVar, Literal, TypeVar, cast
 
 import numpy as np
 import torch as th
@@ -224,26 +224,27 @@ class DEX(DemoLearningMixin, DDPGFamily):
             self.expert = self.expert_estimator
 
     # ----------------------------------------------------------------------- the DEX update (paper, Eq. 3-5)
-    def train(self, gradient_steps: int, batch_size: int = 128) -> None:
-        """DDPG + HER's update (:class:`~sb3_dex.common.ddpg_family.DDPGFamily`) with the two guidance terms below."""
-        self._update_normalizer()
+    # DDPG + HER's update (:class:`~sb3_dex.common.ddpg_family.DDPGFamily`) with the two guidance terms below
+    def _prepare_train(self) -> tuple[float, float] | None:
+        target_clip = super()._prepare_train()
         if isinstance(self.expert, BCExpert) and not self._bc_pretrained:
             self._pretrain_bc()
-        super().train(gradient_steps, batch_size)
-        self.logger.record("train/alpha", self._current_alpha())
+        return target_clip
 
     def _target_term(self, batch: Minibatch) -> TargetTerm | None:
         """Eq. 3, the critic target: ``y = r + γ·Q'(s', π'(s')) - α·d(π'(s'), π̂ᵉ(s'))``."""
         if not (self._guided() and self.guidance == "both"):
             return None
-        alpha, expert_next = self._current_alpha(), batch.expert_next
-        return lambda next_actions: alpha * action_distance(next_actions, expert_next).unsqueeze(1)
+        alpha, expert_next = batch.alpha, batch.expert_next
+        assert alpha is not None and expert_next is not None  # set by _draw_minibatches when guided
+        return lambda next_actions: alpha * action_distance(next_actions, expert_next).unsqueeze(-1)
 
     def _actor_term(self, batch: Minibatch, log: TrainLog) -> ActorTerm | None:
         """Eq. 4, the actor loss: ``L_π = -Q(s, π(s)) + α·d(π(s), π̂ᵉ(s))``."""
         if not self._guided():
             return None
-        alpha, expert = self._current_alpha(), batch.expert
+        alpha, expert = batch.alpha, batch.expert
+        assert alpha is not None and expert is not None  # set by _draw_minibatches (or the step, for online BC)
 
         def guidance(actions_pi: th.Tensor) -> th.Tensor:
             distance = action_distance(actions_pi, expert).mean()
@@ -260,6 +261,7 @@ class DEX(DemoLearningMixin, DDPGFamily):
         if not self._guided():
             # with α = 0 no demo batch is drawn at all, so DEX reduces to TD3 + HER exactly (same random stream)
             return batch
+        batch.alpha = self._current_alpha()
         if self.expert.uses_support or self._trains_bc_online():
             batch.demo = self._sample_demos(n_batches, self.demo_batch_size, next_actions=True)
         if not self._trains_bc_online():
@@ -272,9 +274,18 @@ class DEX(DemoLearningMixin, DDPGFamily):
             batch.expert, batch.expert_next = self._estimate(batch)
         super()._gradient_step(batch, target_clip, log)
 
+    def _plain_step(self) -> bool:
+        return not self._trains_bc_online()
+
+    def _record_train(self, log: TrainLog) -> None:
+        super()._record_train(log)
+        self.logger.record("train/alpha", self._current_alpha())
+
     def _estimate(self, batch: Minibatch) -> tuple[th.Tensor, th.Tensor]:
         """``π̂ᵉ`` at the replay states and next states of ``batch``, each minibatch against its own support set."""
-        states, next_states = batch.replay.observations, batch.replay.next_observations
+        # the normalised states (_as_states), never observation dicts
+        states = cast(th.Tensor, batch.replay.observations)
+        next_states = cast(th.Tensor, batch.replay.next_observations)
         with th.no_grad():
             if not self.expert.uses_support:
                 return self.expert.estimate(states, None, None), self.expert.estimate(next_states, None, None)

@@ -16,6 +16,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from small_models import TINY
 
 from sb3_dex.benchmark import Cell, make_cells, parse_seeds, parse_tasks, preset_cells
 from sb3_dex.benchmark.cells import Claim, result_path
@@ -24,26 +25,6 @@ from sb3_dex.benchmark.runner import Progress
 from sb3_dex.benchmark.train import _Evaluation, evaluate, run_cell
 
 TESTS = Path(__file__).parents[1]
-TINY = [
-    "--tasks",
-    "PointPickPlace-v0",
-    "--steps",
-    "1500",
-    "--n-demos",
-    "2",
-    "--eval-every",
-    "500",
-    "--eval-episodes",
-    "3",
-    "--set",
-    "learning_starts=300",
-    "--set",
-    "gradient_steps=5",
-    "--set",
-    "batch_size=32",
-    "--gym-packages",
-    "toy_envs",
-]
 
 
 def _env() -> dict[str, str]:

@@ -21,9 +21,13 @@ LAYERS: list[tuple[str, list[str]]] = [
     ("shared algorithm machinery", ["sb3_dex.common", "sb3_dex.demo_learning"]),
     ("DEX", ["sb3_dex.dex"]),
     ("baselines", ["sb3_dex.baselines"]),
+    ("many runs", ["sb3_dex.lockstep"]),
     # the package itself is the public API: it re-exports the layers below and registers the SurRoL ids (compat);
     # tools may use it, e.g. the zoo puts ``sb3_dex`` into the namespace of its YAML files
-    ("tools and the public API", ["sb3_dex.zoo", "sb3_dex.benchmark", "sb3_dex.export", "sb3_dex.compat", "sb3_dex"]),
+    (
+        "tools and the public API",
+        ["sb3_dex.zoo", "sb3_dex.benchmark", "sb3_dex.export", "sb3_dex.compat", "sb3_dex"],
+    ),
 ]
 RANK = {prefix: rank for rank, (_, prefixes) in enumerate(LAYERS) for prefix in prefixes}
 
