@@ -53,7 +53,9 @@ class DemoSamples(NamedTuple):
 Samples = ReplayBufferSamples | DictReplayBufferSamples
 
 
-AnySamples = TypeVar("AnySamples", ReplayBufferSamples, DictReplayBufferSamples, DemoSamples)
+#: a sample batch type; bound rather than constrained so that a batch typed ``Samples`` (either SB3 type, e.g. from
+#: ``sample_agent``) can be passed, the batches' actual types agreeing at run time
+AnySamples = TypeVar("AnySamples", bound=ReplayBufferSamples | DictReplayBufferSamples | DemoSamples)
 
 
 def concat_samples(first: AnySamples, *others: AnySamples) -> AnySamples:
@@ -122,7 +124,8 @@ def her_parts(buffer: HerReplayBuffer, valid: np.ndarray, counts: np.ndarray, en
     for part_counts, get_samples in ((n_real, buffer._get_real_samples), (n_virtual, buffer._get_virtual_samples)):
         if part_counts.sum():
             rows = np.random.choice(valid, size=int(part_counts.sum()))
-            parts.append(Part(get_samples(*np.unravel_index(rows, buffer.ep_length.shape), env), part_counts, rows))
+            batch_index, env_index = np.unravel_index(rows, buffer.ep_length.shape)
+            parts.append(Part(get_samples(batch_index, env_index, env), part_counts, rows))
     return parts
 
 

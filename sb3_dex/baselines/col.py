@@ -149,14 +149,14 @@ class CoL(DDPGBC):
             self.pretrain_actor(self.pretrain_steps)
         super().train(gradient_steps, batch_size)
 
-    def pretrain_actor(self, n_steps: int) -> float:
+    def pretrain_actor(self, n_steps: int) -> float | th.Tensor:
         """Behaviour-clone the actor on ``n_steps`` demo batches, then copy it into the actor target.
 
         :param n_steps: gradient steps
-        :return: the last BC loss (``nan`` if ``n_steps`` is 0)
+        :return: the last BC loss, a detached scalar tensor (the float ``nan`` if ``n_steps`` is 0)
         """
         self.policy.set_training_mode(True)
-        loss = float("nan")
+        loss: float | th.Tensor = float("nan")
         for _ in range(n_steps):
             demo = self._sample_demo_batch()
             loss = optimize(self.actor.optimizer, action_distance(self.actor(demo.observations), demo.actions).mean())

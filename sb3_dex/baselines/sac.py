@@ -197,8 +197,8 @@ class NormalizedSAC(NormalizedOffPolicyMixin, SAC):
         """The minimum over the twin critics, shape ``(B, 1)``."""
         return th.cat(critic(observations, actions), dim=1).min(dim=1, keepdim=True).values
 
-    def _critic_step(self, data: Any, target_q_values: th.Tensor) -> float:
-        """One step of the critics towards ``target_q_values``; returns the loss."""
+    def _critic_step(self, data: Any, target_q_values: th.Tensor) -> th.Tensor:
+        """One step of the critics towards ``target_q_values``; returns the loss (detached, on the device)."""
         current_q_values = self.critic(data.observations, data.actions)
         critic_loss = 0.5 * sum(F.mse_loss(current_q, target_q_values) for current_q in current_q_values)
         return optimize(self.critic.optimizer, critic_loss)  # type: ignore[arg-type]

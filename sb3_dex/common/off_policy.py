@@ -78,6 +78,10 @@ class NormalizedOffPolicyMixin:
     action_space: spaces.Space
     _vec_normalize_env: VecNormalize | None
     gamma: float
+    tau: float
+    batch_size: int
+    learning_starts: int
+    gradient_steps: int
     seed: int | None
     verbose: int
     device: th.device

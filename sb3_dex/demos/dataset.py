@@ -77,7 +77,6 @@ class DemoEnvMismatchError(DemoError):
     """Demonstrations recorded on another env than the one they are used with."""
 
 
-
 @dataclass
 class Episode:
     """One demonstration episode.
@@ -251,9 +250,12 @@ class Demonstrations(Sequence[Episode]):
         recorded = self.metadata.get("action_space")
         if isinstance(recorded, Mapping) and "low" in recorded:
             for bound in ("low", "high"):
-                if np.shape(recorded.get(bound)) != action_space.shape:
+                value = recorded.get(bound)
+                # a missing bound has the shape () (what np.shape(None) gives)
+                shape = () if value is None else np.shape(value)
+                if shape != action_space.shape:
                     raise DemoError(
-                        f"the metadata's action_space.{bound} has shape {np.shape(recorded.get(bound))}, the env's "
+                        f"the metadata's action_space.{bound} has shape {shape}, the env's "
                         f"actions have shape {action_space.shape}: the metadata does not describe these demos"
                     )
             if not (np.allclose(recorded["low"], action_space.low) and np.allclose(recorded["high"], action_space.high)):
@@ -530,7 +532,6 @@ def _check_finite(ep: Episode, index: int) -> None:
         per_step.append(("successes", ep.successes))
     for name, arr in per_step:
         if not np.all(np.isfinite(arr)):
-
             t = int(np.argwhere(~np.isfinite(arr))[0, 0])
             raise DemoError(f"episode {index}: {name} at step {t} hold NaN or infinity")
 

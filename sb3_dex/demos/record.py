@@ -48,7 +48,7 @@ import numpy as np
 from gymnasium import spaces
 
 from sb3_dex.demos.collect import _env_name, _jsonable, _progress, _versions
-from sb3_dex.demos.dataset import DemoError, Demonstrations, Episode, space_description
+from sb3_dex.demos.dataset import DemoError, Demonstrations, Episode, _as_observations, space_description
 
 #: PyBullet's keyboard event flags (``pybullet.KEY_IS_DOWN`` etc.), repeated so that the logic needs no pybullet
 KEY_IS_DOWN, KEY_WAS_TRIGGERED, KEY_WAS_RELEASED = 1, 2, 4
@@ -244,9 +244,9 @@ def _run_episode(
     if ending is Command.FINISH:
         # cut short by the user: like a time limit, not a terminal state
         truncs[-1] = True
-    # Episode stacks the list of observations (dicts of arrays for goal envs)
     episode = Episode(
-        observations,
+        # the list of observations stacked as Episode itself would (dicts of arrays for goal envs)
+        _as_observations(observations),
         np.stack(actions),
         np.array(rewards),
         np.array(terms),
@@ -495,7 +495,11 @@ class _Overlay:
     def show(self, text: str, detail: str = "") -> None:
         for i, line in enumerate((text, detail)):
             self.items[i] = self.pb.addUserDebugText(
-                line, self.anchors[i], textColorRGB=[0.1, 0.1, 0.1], textSize=1.3, replaceItemUniqueId=self.items[i],
+                line,
+                self.anchors[i],
+                textColorRGB=[0.1, 0.1, 0.1],
+                textSize=1.3,
+                replaceItemUniqueId=self.items[i],
                 physicsClientId=self.client,
             )
 
