@@ -5,7 +5,7 @@ number of warm-up transitions from the same env); DEX additionally samples its d
 and adds the two guidance terms (DDPGBC: a second, demo round per step). Each method runs twice: with its fast
 update loop (the default) and with its reference loop (SB3's sampling and update calls, one minibatch at a time).
 Rounds alternate between the models so that machine noise hits all alike; the medians and the ratios to TD3 + HER
-are printed.
+are printed, and on the CPU the cost of the same step in a bare torch loop (``speed/update_floor.py``), the floor.
 
     python speed/dex_throughput.py --env NeedlePick-v0 --rounds 10 --steps 200
     python speed/dex_throughput.py --algos ddpgbc,ddpgbc_reference,ddpg_norm,ddpg_norm_reference
@@ -23,6 +23,7 @@ import numpy as np
 import torch as th
 from stable_baselines3 import TD3, HerReplayBuffer
 from stable_baselines3.common.logger import configure
+from update_floor import bare_step_time  # the sibling script
 
 import surgical_envs  # noqa: F401  (registers the tasks)
 from sb3_dex.baselines import make_model
@@ -86,11 +87,14 @@ def main() -> None:
     for model in models.values():
         time_train(model, args.per_call, args.per_call)  # warm the allocator and the kernels
     rates: dict[str, dict[str, list[float]]] = {name: {"wall": [], "cpu": []} for name in models}
+    floor: list[float] = []
     for _ in range(args.rounds):
         for name, model in models.items():
             wall, cpu = time_train(model, args.steps, args.per_call)
             rates[name]["wall"].append(wall)
             rates[name]["cpu"].append(cpu)
+        if args.device == "cpu":
+            floor.append(bare_step_time(args.steps))
     print(
         f"env {args.env}, device {args.device}, torch threads {args.threads}, "
         f"{args.rounds} rounds x {args.steps} steps in calls of {args.per_call}"
@@ -108,6 +112,13 @@ def main() -> None:
                 f"  {clock:4s} {name} cost per gradient step = {statistics.median(ratios):.3f} x TD3+HER "
                 f"(median of per-round ratios; spread {np.min(ratios):.3f}-{np.max(ratios):.3f})"
             )
+    if floor:
+        cpu_floor = statistics.median(floor)
+        td3 = 1 / statistics.median(rates["td3_her"]["cpu"])
+        print(
+            f"  cpu  floor: a bare torch loop of the same step (speed/update_floor.py) {1e3 * cpu_floor:5.2f} ms/step "
+            f"= {cpu_floor / td3:.3f} x TD3+HER"
+        )
 
 
 if __name__ == "__main__":
