@@ -1,5 +1,10 @@
 """Aggregating result files: per-task mean ± std, IQM with 95% stratified-bootstrap CIs (rliable), tables, plots.
 
+Beside Table I (each method aggregated over its own runs) the report compares the methods on the runs they share,
+so that results of partial shards can be compared: IQMs over the (task, seed) cells all compared methods have, the
+probability of improvement of DEX over each other method, performance profiles and sample-efficiency curves; and
+the Fig. 4 sweeps of DEX's α and k when their result files exist.
+
 Every number in the report comes from the result files it reads; the report says which files, which command
 made them, on which machines and when.
 """
@@ -15,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import scipy.stats
 
 from sb3_dex.benchmark.cells import BIPSM, DOMAIN_OF, ECM, PSM, load_result
 from sb3_dex.fileio import atomic_save, atomic_write, atomic_write_json
@@ -230,6 +236,344 @@ def table_two(records: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+# ------------------------------------------------------------------------------------ comparisons on shared runs
+# Table I's IQM columns aggregate each method over its own runs, so while the shards are incomplete two methods
+# may be aggregated over different tasks and seeds. The parts below compare methods only on the (task, seed)
+# cells they all have. Those cells need not form a runs x tasks rectangle (a task may have more shared seeds than
+# another), which rliable's matrix-based bootstrap cannot take, so the stratified bootstrap is done here directly:
+# in each replication every task's runs are resampled with replacement within that task, as rliable does.
+
+#: records[algo][task][seed], as :func:`select` returns them
+Selection = dict[str, dict[str, dict[int, dict[str, Any]]]]
+#: a (task, seed) pair: one run of a method
+RunCell = tuple[str, int]
+#: point estimate, 2.5% and 97.5% bootstrap percentiles
+Interval = tuple[float, float, float]
+#: seed of every bootstrap, so that the report is the same each time it is made from the same files
+BOOTSTRAP_SEED = 0
+#: thresholds of the performance profiles
+TAUS = np.linspace(0.0, 1.0, 101)
+
+
+def run_cells(by_task: dict[str, dict[int, dict[str, Any]]], tasks: Iterable[str]) -> set[RunCell]:
+    """The (task, seed) cells of ``tasks`` on which a method has a run."""
+    return {(task, seed) for task in tasks for seed in by_task.get(task, {})}
+
+
+def compared_methods(data: Selection, tasks: Sequence[str]) -> list[str]:
+    """The methods with at least one run on ``tasks``, in the report's order."""
+    return _order(a for a in data if run_cells(data[a], tasks))
+
+
+def shared_cells(data: Selection, algos: Sequence[str], tasks: Sequence[str]) -> set[RunCell]:
+    """The cells of ``tasks`` on which every one of ``algos`` has a run."""
+    if not algos:
+        return set()
+    return set.intersection(*(run_cells(data[a], tasks) for a in algos))
+
+
+def _task_order(tasks: Iterable[str]) -> list[str]:
+    rank = {task: i for i, task in enumerate(TABLE_TASKS)}
+    return sorted(set(tasks), key=lambda t: (rank.get(t, len(rank)), t))
+
+
+def _span(tasks: Sequence[str]) -> str:
+    """Tasks in table order, a run of three or more neighbours of Table I written as ``First…Last``."""
+    ordered, names = _task_order(tasks), TABLE_TASKS + sorted(set(tasks) - set(TABLE_TASKS))
+    runs: list[list[str]] = []
+    for task in ordered:
+        if runs and names.index(task) == names.index(runs[-1][-1]) + 1:
+            runs[-1].append(task)
+        else:
+            runs.append([task])
+    parts = [
+        f"{SHORT.get(run[0], run[0])}…{SHORT.get(run[-1], run[-1])}"
+        if len(run) >= 3
+        else ", ".join(SHORT.get(t, t) for t in run)
+        for run in runs
+    ]
+    return ", ".join(parts)
+
+
+def _seeds_text(seeds: Iterable[int]) -> str:
+    """``seed 0``, ``seeds 0–2``, ``seeds 0, 2, 3–4``."""
+    ordered = sorted(set(seeds))
+    runs: list[list[int]] = []
+    for seed in ordered:
+        if runs and seed == runs[-1][-1] + 1:
+            runs[-1].append(seed)
+        else:
+            runs.append([seed])
+    text = ", ".join(f"{r[0]}–{r[-1]}" if len(r) >= 3 else ", ".join(map(str, r)) for r in runs)
+    return f"seed{'s' if len(ordered) > 1 else ''} {text}"
+
+
+def describe_cells(cells: Iterable[RunCell]) -> str:
+    """The cells as tasks and seeds, e.g. ``NeedleReach…BiPegTransfer, seeds 0–2; ECMReach, seed 0``."""
+    seeds_of: dict[str, set[int]] = defaultdict(set)
+    for task, seed in cells:
+        seeds_of[task].add(seed)
+    if not seeds_of:
+        return "none"
+    groups: dict[tuple[int, ...], list[str]] = {}
+    for task in _task_order(seeds_of):
+        groups.setdefault(tuple(sorted(seeds_of[task])), []).append(task)
+    return "; ".join(f"{_span(tasks)}, {_seeds_text(seeds)}" for seeds, tasks in groups.items())
+
+
+def score_groups(
+    by_task: dict[str, dict[int, dict[str, Any]]], cells: Iterable[RunCell], step: int | None = None
+) -> list[np.ndarray]:
+    """One array per task (table order) of a method's scores on ``cells``: final scores, or those at ``step``."""
+    seeds_of: dict[str, list[int]] = defaultdict(list)
+    for task, seed in cells:
+        seeds_of[task].append(seed)
+    groups = []
+    for task in _task_order(seeds_of):
+        runs = [by_task[task][seed] for seed in sorted(seeds_of[task])]
+        groups.append(np.array([r["score"] if step is None else _curve(r)[step] for r in runs], dtype=float))
+    return groups
+
+
+def _curve(record: dict[str, Any]) -> dict[int, float]:
+    return {int(step): float(score) for step, score in record["curve"]}
+
+
+def stratified_resamples(groups: Sequence[np.ndarray], reps: int, rng: np.random.Generator) -> list[np.ndarray]:
+    """``(reps, runs)`` resamples of each task's runs, drawn with replacement within the task."""
+    return [group[rng.integers(0, len(group), size=(reps, len(group)))] for group in groups]
+
+
+def _interval(point: float, replicates: np.ndarray) -> Interval:
+    low, high = np.percentile(replicates, [2.5, 97.5])
+    return float(point), float(low), float(high)
+
+
+def iqm(scores: np.ndarray) -> np.ndarray:
+    """Interquartile mean along the last axis (rliable's ``aggregate_iqm``: the mean of the middle 50%)."""
+    return scipy.stats.trim_mean(scores, proportiontocut=0.25, axis=-1)
+
+
+def bootstrap_iqm(groups: Sequence[np.ndarray], reps: int, seed: int = BOOTSTRAP_SEED) -> Interval:
+    """IQM over all runs x tasks of ``groups`` and its 95% stratified-bootstrap CI."""
+    pooled = np.concatenate(stratified_resamples(groups, reps, np.random.default_rng(seed)), axis=1)
+    return _interval(float(iqm(np.concatenate(groups))), iqm(pooled))
+
+
+def probability_of_improvement(
+    x: Sequence[np.ndarray], y: Sequence[np.ndarray], reps: int, seed: int = BOOTSTRAP_SEED
+) -> Interval:
+    """P(X > Y) with its 95% CI: per task, the probability that a run of X scores above a run of Y (a tie counts
+    half; the Mann-Whitney U statistic over all pairs), averaged over tasks, as rliable's
+    ``metrics.probability_of_improvement``; the runs of X and of Y are resampled independently within each task."""
+    rng = np.random.default_rng(seed)
+    point, replicates = [], np.zeros(reps)
+    for x_task, y_task in zip(x, y, strict=True):
+        wins = (x_task[:, None] > y_task[None, :]) + 0.5 * (x_task[:, None] == y_task[None, :])
+        point.append(wins.mean())
+        ix = rng.integers(0, len(x_task), size=(reps, len(x_task)))
+        iy = rng.integers(0, len(y_task), size=(reps, len(y_task)))
+        replicates += wins[ix[:, :, None], iy[:, None, :]].mean(axis=(1, 2))
+    return _interval(float(np.mean(point)), replicates / len(x))
+
+
+def performance_profile(
+    groups: Sequence[np.ndarray], reps: int, taus: np.ndarray = TAUS, seed: int = BOOTSTRAP_SEED
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Fraction of runs x tasks with a score above each τ, with pointwise 95% stratified-bootstrap CIs."""
+    scores = np.concatenate(groups)
+    pooled = np.concatenate(stratified_resamples(groups, reps, np.random.default_rng(seed)), axis=1)
+    profile = np.array([np.mean(scores > tau) for tau in taus])
+    replicates = np.stack([(pooled > tau).mean(axis=1) for tau in taus], axis=1)
+    low, high = np.percentile(replicates, [2.5, 97.5], axis=0)
+    return profile, low, high
+
+
+def _aggregate_tasks(data: Selection) -> dict[str, list[str]]:
+    """Table I's aggregates: each domain's tasks, and all tasks as "Overall" when there is more than one domain."""
+    domains = _domains({t for a in data for t in data[a]})
+    if len(domains) > 1:
+        domains["Overall"] = [t for tasks in domains.values() for t in tasks]
+    return domains
+
+
+def shared_aggregates(data: Selection, reps: int) -> dict[str, Any]:
+    """Per aggregate: the methods compared (those with a run there), the cells they all share, and each method's
+    IQM with its CI over exactly those cells."""
+    out: dict[str, Any] = {}
+    for name, tasks in _aggregate_tasks(data).items():
+        algos = compared_methods(data, tasks)
+        cells = shared_cells(data, algos, tasks)
+        iqms = {a: bootstrap_iqm(score_groups(data[a], cells), reps) for a in algos} if cells else {}
+        out[name] = {"methods": algos, "cells": _cell_list(cells), "iqm": iqms}
+    return out
+
+
+def _cell_list(cells: Iterable[RunCell]) -> list[list[Any]]:
+    rank = {task: i for i, task in enumerate(_task_order(task for task, _ in cells))}
+    return [[task, seed] for task, seed in sorted(cells, key=lambda c: (rank[c[0]], c[1]))]
+
+
+def improvement(data: Selection, reps: int, reference: str = "dex") -> dict[str, dict[str, Any]]:
+    """P(reference > X) for every other method X, per aggregate, over the cells the two share."""
+    out: dict[str, dict[str, Any]] = {}
+    if reference not in data:
+        return out
+    for other in _order(a for a in data if a != reference):
+        out[other] = {}
+        for name, tasks in _aggregate_tasks(data).items():
+            cells = shared_cells(data, [reference, other], tasks)
+            x, y = score_groups(data[reference], cells), score_groups(data[other], cells)
+            value = probability_of_improvement(x, y, reps) if cells else None
+            out[other][name] = {"cells": _cell_list(cells), "probability": value}
+    return out
+
+
+def profiles(data: Selection, shared: dict[str, Any], reps: int) -> dict[str, dict[str, Any]]:
+    """Performance profile of each compared method over each aggregate's shared cells."""
+    out: dict[str, dict[str, Any]] = {}
+    for name, aggregate in shared.items():
+        cells = [tuple(c) for c in aggregate["cells"]]
+        if not cells:
+            continue
+        out[name] = {}
+        for algo in aggregate["methods"]:
+            profile, low, high = performance_profile(score_groups(data[algo], cells), reps)
+            out[name][algo] = {"profile": profile.tolist(), "low": low.tolist(), "high": high.tolist()}
+    return out
+
+
+def _evaluated_once(by_task: dict[str, dict[int, dict[str, Any]]]) -> bool:
+    return all(len(r["curve"]) <= 1 for runs in by_task.values() for r in runs.values())
+
+
+def evaluated_cells(by_task: dict[str, dict[int, dict[str, Any]]], tasks: Iterable[str], step: int) -> set[RunCell]:
+    """The cells of ``tasks`` whose run of a method has an evaluation at ``step``."""
+    return {(task, seed) for task in tasks for seed, record in by_task.get(task, {}).items() if step in _curve(record)}
+
+
+def efficiency(data: Selection, reps: int) -> dict[str, dict[str, Any]]:
+    """IQM over runs x tasks at each evaluation step, per aggregate and method, over the cells every compared
+    method has evaluated at that step. Methods evaluated once (imitation methods without training) have no curve
+    and are left out, so that they do not narrow the other methods' cells at the one step they have."""
+    out: dict[str, dict[str, Any]] = {}
+    for name, tasks in _aggregate_tasks(data).items():
+        algos = [a for a in compared_methods(data, tasks) if not _evaluated_once(data[a])]
+        points: dict[int, list[list[Any]]] = {}
+        curves: dict[str, list[list[float]]] = {a: [] for a in algos}
+        steps = sorted({s for a in algos for t in tasks for r in data[a].get(t, {}).values() for s in _curve(r)})
+        for step in steps:
+            cells = set.intersection(*(evaluated_cells(data[a], tasks, step) for a in algos))
+            if not cells:
+                continue
+            points[step] = _cell_list(cells)
+            for algo in algos:
+                curves[algo].append([step, *bootstrap_iqm(score_groups(data[algo], cells, step), reps)])
+        if points:
+            out[name] = {"methods": algos, "cells": {str(s): c for s, c in points.items()}, "iqm": curves}
+    return out
+
+
+def _interval_text(value: Sequence[float] | None) -> str:
+    return f"**{value[0]:.2f}** [{value[1]:.2f}, {value[2]:.2f}]" if value else "–"
+
+
+def shared_table(shared: dict[str, Any]) -> str:
+    """Markdown: per aggregate, the shared cells, the methods compared there, and their IQMs over those cells."""
+    algos = _order({a for aggregate in shared.values() for a in aggregate["methods"]})
+    lines = [
+        "| Aggregate | Shared cells | Methods | " + " | ".join(NAMES.get(a, a) for a in algos) + " |",
+        "|---" * (len(algos) + 3) + "|",
+    ]
+    for name, aggregate in shared.items():
+        cells = aggregate["cells"]
+        where = f"{describe_cells(tuple(c) for c in cells)} ({len(cells)} cells)" if cells else "none shared by all"
+        methods = ", ".join(NAMES.get(a, a) for a in aggregate["methods"])
+        values = [_interval_text(aggregate["iqm"].get(a)) for a in algos]
+        lines.append(f"| {name} | {where} | {methods} | " + " | ".join(values) + " |")
+    return "\n".join(lines)
+
+
+def improvement_table(comparisons: dict[str, dict[str, Any]], reference: str = "dex") -> str:
+    """Markdown: P(reference > X) per method and aggregate, with the cells it is computed over."""
+    ref = NAMES.get(reference, reference)
+    lines = [f"| Comparison | Aggregate | P({ref} > X) [95% CI] | Cells |", "|---|---|---|---|"]
+    for other, by_aggregate in comparisons.items():
+        for name, entry in by_aggregate.items():
+            cells = entry["cells"]
+            where = f"{describe_cells(tuple(c) for c in cells)} ({len(cells)} cells)" if cells else "none shared"
+            comparison = f"{ref} vs {NAMES.get(other, other)}"
+            lines.append(f"| {comparison} | {name} | {_interval_text(entry['probability'])} | {where} |")
+    return "\n".join(lines)
+
+
+def _steps_text(step: int) -> str:
+    return f"{step // 1000}k" if step % 1000 == 0 else str(step)
+
+
+def _efficiency_lines(curves: dict[str, dict[str, Any]], data: Selection) -> list[str]:
+    """Which methods and cells each panel of the sample-efficiency plot is over (steps with the same cells together)."""
+    lines = []
+    for name, entry in curves.items():
+        by_text: dict[str, list[int]] = {}
+        for step, cells in entry["cells"].items():
+            by_text.setdefault(f"{describe_cells(tuple(c) for c in cells)} ({len(cells)} cells)", []).append(int(step))
+        if len(by_text) == 1:
+            where = f"{next(iter(by_text))} at every step"
+        else:
+            where = "; ".join(f"at {', '.join(map(_steps_text, steps))}: {text}" for text, steps in by_text.items())
+        methods = ", ".join(NAMES.get(a, a) for a in entry["methods"])
+        lines.append(f"- {name} ({methods}): {where}.")
+    once = [NAMES.get(a, a) for a in _order(data) if _evaluated_once(data[a])]
+    if once:
+        lines.append(f"- Not shown: {', '.join(once)} (evaluated once, without a learning curve).")
+    return lines
+
+
+# ---------------------------------------------------------------------------------------------- Fig. 4 sweeps
+#: the DEX settings the paper sweeps in Fig. 4 (the ``alpha`` and ``k`` presets of :data:`cells.SWEEPS`)
+SWEPT = {"alpha": "α (guidance weight)", "k": "k (neighbours)"}
+SYMBOLS = {"alpha": "α", "k": "k"}
+
+
+def sweep_scores(records: Sequence[dict[str, Any]]) -> dict[str, dict[str, dict[float, list[float]]]]:
+    """scores[parameter][task][value]: DEX's final scores of the runs that override only that parameter, at Table
+    I's steps and demonstrations (over seeds, in seed order)."""
+    steps, n_demos, _ = main_setting(records)
+    found: dict[str, dict[str, dict[float, list[tuple[int, float]]]]] = defaultdict(lambda: defaultdict(dict))
+    for record in records:
+        cell = record["cell"]
+        overrides = cell["overrides"]
+        if cell["algo"] != "dex" or cell["steps"] != steps or cell["n_demos"] != n_demos or len(overrides) != 1:
+            continue
+        ((parameter, value),) = overrides.items()
+        if parameter in SWEPT:
+            found[parameter][cell["task"]].setdefault(float(value), []).append((int(cell["seed"]), record["score"]))
+    return {
+        parameter: {
+            task: {value: [s for _, s in sorted(runs)] for value, runs in sorted(by_task[task].items())}
+            for task in _task_order(by_task)
+        }
+        for parameter, by_task in sorted(found.items())
+    }
+
+
+def sweep_tables(sweeps: dict[str, dict[str, dict[float, list[float]]]]) -> str:
+    """Markdown: per swept parameter, mean ± std (seeds) of each task at each value."""
+    parts = []
+    for parameter, by_task in sweeps.items():
+        values = sorted({v for runs in by_task.values() for v in runs})
+        lines = [
+            "| Task | " + " | ".join(f"{SYMBOLS[parameter]} = {v:g}" for v in values) + " |",
+            "|---" * (len(values) + 1) + "|",
+        ]
+        for task, runs in by_task.items():
+            cells = [f"{np.mean(runs[v]):.2f} ± {np.std(runs[v]):.2f} ({len(runs[v])})" if v in runs else "–" for v in values]
+            lines.append(f"| {SHORT.get(task, task)} | " + " | ".join(cells) + " |")
+        parts.append("\n".join(lines))
+    return "\n\n".join(parts)
+
+
 def plot_curves(records: Sequence[dict[str, Any]], path: Path) -> None:
     """Learning curves per task: mean ± std over seeds of the evaluation score against env steps."""
     import matplotlib
@@ -317,6 +661,185 @@ def _partial_domains(aggregates: dict[str, Any]) -> list[str]:
     return lines
 
 
+# ------------------------------------------------------------------------------------------ plots of the above
+def _pyplot() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _style(index: int) -> dict[str, Any]:
+    """A method's colour and dash: those of its learning curves (its place among Table I's methods)."""
+    return {"color": f"C{index % 10}", "linestyle": CURVE_DASHES[index % len(CURVE_DASHES)]}
+
+
+def _panels(plt: Any, count: int, width: float = 4.0, height: float = 3.2) -> tuple[Any, list[Any]]:
+    fig, axes = plt.subplots(1, count, figsize=(width * count, height), squeeze=False)
+    return fig, list(axes.flat)
+
+
+def _save(plt: Any, fig: Any, path: Path, handles: Sequence[Any]) -> None:
+    """A legend under the panels, then the PNG."""
+    if handles:
+        fig.legend(handles, [h.get_label() for h in handles], loc="lower center", ncol=min(6, len(handles)))
+        fig.tight_layout(rect=(0, 0.1, 1, 1))
+    else:
+        fig.tight_layout()
+    atomic_save(path, lambda handle: fig.savefig(handle, format="png", dpi=90, bbox_inches="tight"))
+    plt.close(fig)
+
+
+def plot_profiles(profile_data: dict[str, dict[str, Any]], rank: dict[str, int], path: Path) -> None:
+    """Performance profiles (fraction of runs with score > τ, 95% CI band), one panel per aggregate."""
+    if not profile_data:
+        return
+    plt = _pyplot()
+    fig, axes = _panels(plt, len(profile_data))
+    legend: dict[str, Any] = {}
+    for ax, (name, by_algo) in zip(axes, profile_data.items(), strict=True):
+        for algo, entry in by_algo.items():
+            style = _style(rank[algo])
+            (line,) = ax.plot(TAUS, entry["profile"], label=NAMES.get(algo, algo), linewidth=1.6, **style)
+            ax.fill_between(TAUS, entry["low"], entry["high"], alpha=0.15, color=style["color"])
+            legend.setdefault(algo, line)
+        ax.set_title(f"{name} (shared runs)")
+        ax.set_xlabel("score threshold τ")
+        ax.set_ylabel("fraction of runs with score > τ")
+        ax.set_xlim(0, 1)
+        ax.set_ylim(-0.02, 1.02)
+    _save(plt, fig, path, [legend[a] for a in _order(legend)])
+
+
+def plot_efficiency(curves: dict[str, dict[str, Any]], rank: dict[str, int], path: Path) -> None:
+    """IQM against env steps with its 95% CI band, one panel per aggregate."""
+    if not curves:
+        return
+    plt = _pyplot()
+    fig, axes = _panels(plt, len(curves))
+    legend: dict[str, Any] = {}
+    for ax, (name, entry) in zip(axes, curves.items(), strict=True):
+        for algo, points in entry["iqm"].items():
+            steps, point, low, high = np.array(points, dtype=float).T
+            style = _style(rank[algo])
+            (line,) = ax.plot(steps, point, label=NAMES.get(algo, algo), linewidth=1.6, marker="o", markersize=3, **style)
+            ax.fill_between(steps, low, high, alpha=0.15, color=style["color"])
+            legend.setdefault(algo, line)
+        ax.set_title(f"{name} (IQM, 95% CI)")
+        ax.set_xlabel("env steps")
+        ax.set_ylabel("IQM of the score")
+        ax.set_ylim(-0.02, 1.02)
+    _save(plt, fig, path, [legend[a] for a in _order(legend)])
+
+
+def plot_sweeps(sweeps: dict[str, dict[str, dict[float, list[float]]]], path: Path) -> None:
+    """DEX's success against each swept parameter, one line per task (mean ± std over seeds)."""
+    if not sweeps:
+        return
+    plt = _pyplot()
+    fig, axes = _panels(plt, len(sweeps), width=4.5)
+    tasks = _task_order(t for by_task in sweeps.values() for t in by_task)
+    legend: dict[str, Any] = {}
+    for ax, (parameter, by_task) in zip(axes, sweeps.items(), strict=True):
+        for task, runs in by_task.items():
+            values = sorted(runs)
+            index = tasks.index(task)
+            container = ax.errorbar(
+                values,
+                [np.mean(runs[v]) for v in values],
+                yerr=[np.std(runs[v]) for v in values],
+                label=SHORT.get(task, task),
+                capsize=3,
+                marker="o",
+                markersize=3,
+                **_style(index),
+            )
+            legend.setdefault(task, container)
+        ax.set_title(f"DEX: {SWEPT[parameter]}")
+        ax.set_xlabel(SYMBOLS[parameter])
+        ax.set_ylabel("success rate")
+        ax.set_ylim(-0.02, 1.02)
+    _save(plt, fig, path, [legend[t] for t in tasks if t in legend])
+
+
+def comparisons(records: Sequence[dict[str, Any]], reps: int = 20_000) -> dict[str, Any]:
+    """The numbers beside Table I: aggregates over shared runs, probabilities of improvement of DEX, performance
+    profiles, sample-efficiency curves (all on Table I's setting) and the Fig. 4 sweeps."""
+    data = select(records)
+    shared = shared_aggregates(data, reps)
+    return {
+        "shared": shared,
+        "improvement": improvement(data, reps),
+        "profiles": profiles(data, shared, reps),
+        "efficiency": efficiency(data, reps),
+        "sweeps": sweep_scores(records),
+    }
+
+
+def comparison_sections(
+    records: Sequence[dict[str, Any]], results: dict[str, Any], images: dict[str, str], reps: int
+) -> list[str]:
+    """Markdown of :func:`comparisons`' numbers; ``images`` names the plots (profiles, efficiency, sweeps)."""
+    data = select(records)
+    lines = [
+        "",
+        "## Aggregates over shared runs",
+        "",
+        "The IQM columns of Table I aggregate each method over its own runs. Here every aggregate is over exactly the "
+        "(task, seed) cells on which all the methods compared there (those of Table I with a run on its tasks) have a "
+        "run, so the methods are compared on the same runs: IQM over those runs × tasks with its 95% "
+        f"stratified-bootstrap confidence interval (runs resampled within each task, {reps} replications).",
+        "",
+        shared_table(results["shared"]),
+    ]
+    if results["profiles"]:
+        lines += [
+            "",
+            "Performance profiles over the same cells: the fraction of runs × tasks whose final score is above τ, "
+            "with pointwise 95% stratified-bootstrap confidence bands.",
+            "",
+            f"![performance profiles]({images['profiles']})",
+        ]
+    lines += ["", "## Probability of improvement", ""]
+    if results["improvement"]:
+        lines += [
+            "P(DEX > X): the probability that a run of DEX scores higher than a run of X on the same task (a tie counts "
+            "half), averaged over the tasks (rliable's probability of improvement), over the cells on which both have "
+            "a run; 95% stratified-bootstrap confidence interval (the runs of each method resampled within each task).",
+            "",
+            improvement_table(results["improvement"]),
+        ]
+    else:
+        lines.append("No DEX runs in Table I's setting yet.")
+    if results["efficiency"]:
+        lines += [
+            "",
+            "## Sample efficiency",
+            "",
+            "IQM over runs × tasks of the evaluation score at each evaluation step, with its 95% stratified-bootstrap "
+            "confidence band, over the cells on which every method of the panel has an evaluation at that step:",
+            "",
+            *_efficiency_lines(results["efficiency"], data),
+            "",
+            f"![sample efficiency]({images['efficiency']})",
+        ]
+    lines += ["", "## Fig. 4: DEX's guidance weight α and number of neighbours k", ""]
+    if results["sweeps"]:
+        lines += [
+            "DEX's success per task when one setting is changed (presets `alpha` and `k`), mean ± std over seeds "
+            "(number of seeds), at Table I's env steps and demonstrations.",
+            "",
+            sweep_tables(results["sweeps"]),
+            "",
+            f"![alpha and k sweeps]({images['sweeps']})",
+        ]
+    else:
+        lines.append("No result files of the α or k sweeps (presets `alpha`, `k`) yet.")
+    return lines
+
+
 def write_report(folders: Sequence[Path], out: Path, command: str, reps: int = 20_000, notes: str | None = None) -> Path:
     """Write ``<out>.md`` with the tables and ``<out>_*.png`` plots; return the markdown path."""
     records = load_records(folders)
@@ -329,6 +852,13 @@ def write_report(folders: Sequence[Path], out: Path, command: str, reps: int = 2
     curves, intervals = out.parent / f"{out.name}_curves.png", out.parent / f"{out.name}_iqm.png"
     plot_curves(records, curves)
     plot_intervals(aggregates, intervals)
+    results = comparisons(records, reps)
+    images = {name: f"{out.name}_{name}.png" for name in ("profiles", "efficiency", "sweeps")}
+    # the same colour and dash per method as in the learning curves
+    rank = {algo: i for i, algo in enumerate(_order(select(records)))}
+    plot_profiles(results["profiles"], rank, out.parent / images["profiles"])
+    plot_efficiency(results["efficiency"], rank, out.parent / images["efficiency"])
+    plot_sweeps(results["sweeps"], out.parent / images["sweeps"])
     hosts = sorted(
         {f"{r['host']['platform']} ({r['host']['cpus']} CPUs, {r['host']['torch_threads']} torch thread)" for r in records}
     )
@@ -359,6 +889,7 @@ def write_report(folders: Sequence[Path], out: Path, command: str, reps: int = 2
         f"![learning curves]({curves.name})",
         "",
         f"![IQM per domain]({intervals.name})",
+        *comparison_sections(records, results, images, reps),
     ]
     if table2:
         lines += ["", "## Table II: DEX with fewer demonstrations", "", table2]
@@ -366,8 +897,25 @@ def write_report(folders: Sequence[Path], out: Path, command: str, reps: int = 2
         lines += ["", "## Notes", "", notes.strip()]
     with atomic_write(out.with_suffix(".md"), "w") as handle:
         handle.write("\n".join(lines) + "\n")
-    atomic_write_json(out.parent / f"{out.name}_aggregates.json", aggregates)
+    atomic_write_json(out.parent / f"{out.name}_aggregates.json", {"table1": aggregates, **results})
     return out.with_suffix(".md")
 
 
-__all__ = ["DOMAIN_OF", "PAPER_DEX", "load_records", "plot_curves", "plot_intervals", "table_one", "table_two", "write_report"]
+__all__ = [
+    "DOMAIN_OF",
+    "PAPER_DEX",
+    "comparisons",
+    "describe_cells",
+    "load_records",
+    "performance_profile",
+    "plot_curves",
+    "plot_efficiency",
+    "plot_intervals",
+    "plot_profiles",
+    "plot_sweeps",
+    "probability_of_improvement",
+    "shared_cells",
+    "table_one",
+    "table_two",
+    "write_report",
+]

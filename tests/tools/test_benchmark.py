@@ -20,7 +20,21 @@ from small_models import TINY
 
 from sb3_dex.benchmark import Cell, make_cells, parse_seeds, parse_tasks, preset_cells
 from sb3_dex.benchmark.cells import Claim, result_path
-from sb3_dex.benchmark.report import load_records, plot_curves, table_one, table_two, write_report
+from sb3_dex.benchmark.report import (
+    comparisons,
+    describe_cells,
+    improvement_table,
+    load_records,
+    performance_profile,
+    plot_curves,
+    probability_of_improvement,
+    select,
+    shared_table,
+    sweep_tables,
+    table_one,
+    table_two,
+    write_report,
+)
 from sb3_dex.benchmark.runner import Progress
 from sb3_dex.benchmark.train import _Evaluation, evaluate, run_cell
 
@@ -221,16 +235,31 @@ def test_evaluation_scores_the_last_step_or_the_mean_reward():
 
 
 def _fake_records(
-    folder: Path, scores: dict[str, dict[str, list[float]]], n_demos: int = 100, eval_episodes: int = 20
+    folder: Path,
+    scores: dict[str, dict[str, list[float]]],
+    n_demos: int = 100,
+    eval_episodes: int = 20,
+    overrides: dict[str, float] | None = None,
+    curve_steps: tuple[int, ...] = (50_000, 100_000),
+    seeds: list[int] | None = None,
 ) -> None:
+    """Result files whose curves rise linearly to the final score (value / 2 at 50k steps); ``seeds`` numbers the
+    values of every task (default 0, 1, ...)."""
     for algo, by_task in scores.items():
         for task, values in by_task.items():
-            for seed, value in enumerate(values):
-                cell = Cell(algo, task, seed, n_demos=n_demos, eval_episodes=eval_episodes)
+            for seed, value in zip(seeds or range(len(values)), values, strict=True):
+                cell = Cell(
+                    algo,
+                    task,
+                    seed,
+                    n_demos=n_demos,
+                    eval_episodes=eval_episodes,
+                    overrides=tuple(sorted((overrides or {}).items())),
+                )
                 record = {
                     "cell": cell.to_dict(),
                     "score": value,
-                    "curve": [[50_000, value / 2], [100_000, value]],
+                    "curve": [[step, value * step / 100_000] for step in curve_steps],
                     "wall_time_s": 60.0,
                     "finished": "2026-12-13T10:00:00",
                     "git_revision": "abc",
@@ -294,6 +323,176 @@ def test_learning_curves_keep_one_style_per_method_in_every_panel(tmp_path, monk
     assert (tmp_path / "curves.png").stat().st_size > 0
 
 
+def _iqm(values: list[float]) -> float:
+    """The interquartile mean as the paper defines it: the mean of the middle half of the sorted values."""
+    flat = np.sort(values)
+    cut = len(flat) // 4
+    return float(flat[cut : len(flat) - cut].mean())
+
+
+PSM_TASKS = ["NeedleReach-v0", "GauzeRetrieve-v0", "NeedlePick-v0", "PegTransfer-v0"]
+BIPSM_TASKS = ["NeedleRegrasp-v0", "BiPegTransfer-v0"]
+
+
+def _partial_shards(folder: Path) -> dict[str, dict[str, list[float]]]:
+    """DEX with seeds 0-2 on PSM and Bi-PSM; TD3+HER with seeds 0-1 on PSM, seed 2 only on NeedleReach, no Bi-PSM;
+    DDPGBC with seeds 0-2 on Bi-PSM only; VINN (evaluated once) with seed 0 on NeedleReach only."""
+    rng = np.random.default_rng(1)
+    dex = {t: list(rng.uniform(0.5, 1.0, 3).round(2)) for t in PSM_TASKS + BIPSM_TASKS}
+    td3 = {t: list(rng.uniform(0.0, 0.6, 3 if t == "NeedleReach-v0" else 2).round(2)) for t in PSM_TASKS}
+    ddpgbc = {t: list(rng.uniform(0.0, 0.5, 3).round(2)) for t in BIPSM_TASKS}
+    _fake_records(folder, {"dex": dex, "td3": td3, "ddpgbc": ddpgbc})
+    _fake_records(folder, {"vinn": {"NeedleReach-v0": [0.75]}}, curve_steps=(100_000,))
+    return {"dex": dex, "td3": td3, "ddpgbc": ddpgbc, "vinn": {"NeedleReach-v0": [0.75]}}
+
+
+def test_report_aggregates_over_the_runs_all_compared_methods_share(tmp_path):
+    """A method with no run in a domain is not compared there; the others are aggregated over the same cells."""
+    scores = _partial_shards(tmp_path)
+    results = comparisons(load_records([tmp_path]), reps=200)
+    shared = results["shared"]
+    assert shared["PSM"]["methods"] == ["dex", "td3", "vinn"]
+    assert shared["PSM"]["cells"] == [["NeedleReach-v0", 0]]  # VINN's one run narrows PSM to one cell
+    assert shared["Bi-PSM"]["methods"] == ["dex", "ddpgbc"]
+    assert shared["Bi-PSM"]["cells"] == [[t, s] for t in BIPSM_TASKS for s in range(3)]
+    bipsm = [scores["dex"][t][s] for t in BIPSM_TASKS for s in range(3)]
+    point, low, high = shared["Bi-PSM"]["iqm"]["dex"]
+    assert point == pytest.approx(_iqm(bipsm)) and low <= point <= high
+    assert shared["Bi-PSM"]["iqm"]["ddpgbc"][0] == pytest.approx(
+        _iqm([scores["ddpgbc"][t][s] for t in BIPSM_TASKS for s in range(3)])
+    )
+    assert shared["PSM"]["iqm"]["vinn"] == pytest.approx((0.75, 0.75, 0.75))
+    # TD3+HER has no Bi-PSM run and DDPGBC no PSM run: no cell is shared by all four over both domains
+    assert shared["Overall"]["cells"] == [] and shared["Overall"]["iqm"] == {}
+
+    table = shared_table(shared)
+    assert "| Bi-PSM | NeedleRegrasp, BiPegTransfer, seeds 0–2 (6 cells) | DEX, DDPGBC | " in table
+    assert f"**{_iqm(bipsm):.2f}**" in table.splitlines()[3]
+    assert "| Overall | none shared by all | DEX, DDPGBC, TD3+HER, VINN | – | – | – | – |" in table
+
+
+def test_cells_are_described_as_task_spans_and_seed_ranges():
+    tasks = PSM_TASKS + BIPSM_TASKS
+    assert describe_cells((t, s) for t in tasks for s in range(3)) == "NeedleReach…BiPegTransfer, seeds 0–2"
+    cells = [("ECMReach-v0", 0), ("MisOrient-v0", 0)] + [(t, s) for t in PSM_TASKS for s in (0, 2)]
+    assert describe_cells(cells) == "ECMReach, MisOrient, seed 0; NeedleReach…PegTransfer, seeds 0, 2"
+    assert describe_cells([("NeedleReach-v0", 1), ("NeedlePick-v0", 1)]) == "NeedleReach, NeedlePick, seed 1"
+    assert describe_cells([]) == "none"
+
+
+def test_probability_of_improvement_counts_wins_and_half_ties():
+    ones, zeros = np.ones(3), np.zeros(3)
+    assert probability_of_improvement([ones], [zeros], reps=100) == (1.0, 1.0, 1.0)
+    assert probability_of_improvement([ones, zeros], [ones, zeros], reps=100) == (0.5, 0.5, 0.5)
+    # task 1: 0.6 beats 0.4 and ties 0.6 -> 3/4; task 2: 0.2 loses to 0.3 -> 0; averaged over tasks: 3/8
+    point, low, high = probability_of_improvement(
+        [np.array([0.6, 0.6]), np.array([0.2])], [np.array([0.4, 0.6]), np.array([0.3])], reps=500
+    )
+    assert point == pytest.approx((3 / 4 + 0) / 2) and 0.0 <= low <= point <= high <= 0.5
+    # rliable's definition (Mann-Whitney U), on runs x tasks matrices
+    from rliable import metrics
+
+    rng = np.random.default_rng(0)
+    x, y = rng.uniform(size=(5, 3)).round(1), rng.uniform(size=(4, 3)).round(1)
+    expected = metrics.probability_of_improvement(x, y)
+    assert probability_of_improvement(list(x.T), list(y.T), reps=10)[0] == pytest.approx(expected)
+
+
+def test_report_probability_of_improvement_uses_the_cells_both_methods_have(tmp_path):
+    scores = _partial_shards(tmp_path)
+    records = load_records([tmp_path])
+    comparison = comparisons(records, reps=300)["improvement"]
+    assert list(comparison) == ["ddpgbc", "td3", "vinn"]
+    psm = comparison["td3"]["PSM"]
+    assert psm["cells"] == [["NeedleReach-v0", s] for s in range(3)] + [[t, s] for t in PSM_TASKS[1:] for s in range(2)]
+    per_task = []
+    for task in PSM_TASKS:
+        y = scores["td3"][task]
+        x = scores["dex"][task][: len(y)]
+        per_task.append(np.mean([(a > b) + 0.5 * (a == b) for a in x for b in y]))
+    point, low, high = psm["probability"]
+    assert point == pytest.approx(np.mean(per_task)) and low <= point <= high
+    assert comparison["td3"]["Bi-PSM"] == {"cells": [], "probability": None}
+    assert comparison["ddpgbc"]["PSM"]["probability"] is None
+    # DEX's Bi-PSM scores (0.5 or more) are all above DDPGBC's (below 0.5)
+    assert comparison["ddpgbc"]["Bi-PSM"]["probability"] == (1.0, 1.0, 1.0)
+    table = improvement_table(comparison)
+    assert f"| DEX vs TD3+HER | PSM | **{point:.2f}** [{low:.2f}, {high:.2f}] | NeedleReach, seeds 0–2; " in table
+    assert "| DEX vs TD3+HER | Bi-PSM | – | none shared |" in table
+
+
+def test_performance_profiles_are_the_fraction_of_runs_above_each_threshold(tmp_path):
+    profile, low, high = performance_profile([np.array([0.0, 0.5, 1.0]), np.array([0.25])], reps=300)
+    taus = np.linspace(0, 1, 101)
+    # above 0: 0.25, 0.5, 1.0; above 0.25: 0.5, 1.0; above 0.5: 1.0; above 1: none
+    assert profile[[0, 25, 50, 100]] == pytest.approx([3 / 4, 2 / 4, 1 / 4, 0])
+    assert profile == pytest.approx([np.mean(np.array([0.0, 0.5, 1.0, 0.25]) > tau) for tau in taus])
+    assert np.all(low <= profile) and np.all(profile <= high)
+    # with one run per task nothing varies between bootstrap samples
+    assert performance_profile([np.array([0.3]), np.array([0.7])], reps=50)[1][50] == 0.5
+
+    scores = _partial_shards(tmp_path)
+    results = comparisons(load_records([tmp_path]), reps=100)
+    bipsm = results["profiles"]["Bi-PSM"]
+    assert set(bipsm) == {"dex", "ddpgbc"} and "Overall" not in results["profiles"]
+    values = np.array([scores["ddpgbc"][t][s] for t in BIPSM_TASKS for s in range(3)])
+    assert bipsm["ddpgbc"]["profile"] == pytest.approx([np.mean(values > tau) for tau in taus])
+
+
+def test_sample_efficiency_is_the_iqm_at_each_step_over_the_cells_evaluated_there(tmp_path):
+    _fake_records(tmp_path, {"dex": {t: [0.8, 0.6] for t in PSM_TASKS}, "td3": {t: [0.4, 0.2] for t in PSM_TASKS}})
+    # a third DEX seed and a TD3+HER run evaluated at 100k steps only: at 50k, NeedleReach seed 2 is not shared
+    _fake_records(tmp_path, {"dex": {"NeedleReach-v0": [1.0]}}, seeds=[2])
+    _fake_records(tmp_path, {"td3": {"NeedleReach-v0": [0.0]}}, seeds=[2], curve_steps=(100_000,))
+    _fake_records(tmp_path, {"vinn": {"NeedleReach-v0": [0.5]}}, curve_steps=(100_000,))
+    records = load_records([tmp_path])
+    curves = comparisons(records, reps=200)["efficiency"]["PSM"]
+    assert curves["methods"] == ["dex", "td3"]  # VINN, evaluated once, has no curve
+    assert curves["cells"]["50000"] == [[t, s] for t in PSM_TASKS for s in range(2)]
+    assert curves["cells"]["100000"] == [["NeedleReach-v0", s] for s in range(3)] + [
+        [t, s] for t in PSM_TASKS[1:] for s in range(2)
+    ]
+    (step_50k, *_), (step_100k, *_) = curves["iqm"]["dex"]
+    assert (step_50k, step_100k) == (50_000, 100_000)
+    assert curves["iqm"]["dex"][0][1] == pytest.approx(_iqm([0.4, 0.3] * 4))
+    assert curves["iqm"]["dex"][1][1] == pytest.approx(_iqm([0.8, 0.6] * 4 + [1.0]))
+    assert curves["iqm"]["td3"][1][1] == pytest.approx(_iqm([0.4, 0.2] * 4 + [0.0]))
+    path = write_report([tmp_path], tmp_path / "out" / "results", "python -m sb3_dex.benchmark report", reps=100)
+    text = path.read_text()
+    assert "- PSM (DEX, TD3+HER): at 50k: NeedleReach…PegTransfer, seeds 0, 1 (8 cells); at 100k: NeedleReach, " in text
+    assert "- Not shown: VINN (evaluated once, without a learning curve)." in text
+    for name in ("profiles", "efficiency"):
+        assert f"](results_{name}.png)" in text
+        assert (path.parent / f"results_{name}.png").stat().st_size > 1000
+
+
+def test_report_shows_the_alpha_and_k_sweeps_apart_from_table_one(tmp_path):
+    _fake_records(tmp_path, {"dex": {"NeedlePick-v0": [0.9, 0.7]}})
+    path = write_report([tmp_path], tmp_path / "out" / "results", "python -m sb3_dex.benchmark report", reps=50)
+    assert "No result files of the α or k sweeps (presets `alpha`, `k`) yet." in path.read_text()
+    assert not (path.parent / "results_sweeps.png").exists()
+
+    for alpha, scores in ((0.0, [0.2, 0.4]), (10.0, [0.6, 1.0])):
+        _fake_records(tmp_path, {"dex": {"NeedlePick-v0": scores, "BiPegTransfer-v0": [0.0]}}, overrides={"alpha": alpha})
+    _fake_records(tmp_path, {"dex": {"NeedlePick-v0": [0.5, 0.5, 0.8]}}, overrides={"k": 3})
+    records = load_records([tmp_path])
+    sweeps = comparisons(records, reps=50)["sweeps"]
+    assert sweeps == {
+        "alpha": {"NeedlePick-v0": {0.0: [0.2, 0.4], 10.0: [0.6, 1.0]}, "BiPegTransfer-v0": {0.0: [0.0], 10.0: [0.0]}},
+        "k": {"NeedlePick-v0": {3.0: [0.5, 0.5, 0.8]}},
+    }
+    text = sweep_tables(sweeps)
+    assert "| NeedlePick | 0.30 ± 0.10 (2) | 0.80 ± 0.20 (2) |" in text
+    assert "| BiPegTransfer | 0.00 ± 0.00 (1) | 0.00 ± 0.00 (1) |" in text
+    assert f"| NeedlePick | {np.mean([0.5, 0.5, 0.8]):.2f} ± {np.std([0.5, 0.5, 0.8]):.2f} (3) |" in text
+    # Table I keeps the paper's setting only
+    assert select(records)["dex"].keys() == {"NeedlePick-v0"} and len(select(records)["dex"]["NeedlePick-v0"]) == 2
+    assert "| DEX | 0.80 ± 0.10 (2) |" in table_one(records, reps=50)[0]
+    path = write_report([tmp_path], tmp_path / "out" / "results", "python -m sb3_dex.benchmark report", reps=50)
+    assert text in path.read_text() and "![alpha and k sweeps](results_sweeps.png)" in path.read_text()
+    assert (path.parent / "results_sweeps.png").stat().st_size > 1000
+
+
 def test_published_results_are_the_report_of_the_committed_result_files():
     """docs/results.md holds exactly the tables the report makes from results/: a number edited by hand, or a result
     file committed without regenerating the report, fails here."""
@@ -302,6 +501,10 @@ def test_published_results_are_the_report_of_the_committed_result_files():
     assert f"# Benchmark results ({len(records)} runs)" in published
     table, _ = table_one(records)
     assert table in published
+    results = comparisons(records)
+    assert shared_table(results["shared"]) in published
+    assert (improvement_table(results["improvement"]) if results["improvement"] else "No DEX runs") in published
+    assert (sweep_tables(results["sweeps"]) if results["sweeps"] else "No result files of the α or k sweeps") in published
 
 
 def test_an_interrupted_cell_resumes_from_its_last_checkpoint_without_a_warning(tmp_path, monkeypatch):
