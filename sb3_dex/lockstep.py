@@ -109,8 +109,10 @@ class _Caller(nn.Module):
 
 @dataclass
 class _Stacked:
-    """The parameters of one network of every run, stacked along a leading run axis."""
+    """The parameters of one network of every run, stacked along a leading run axis (and for an online network,
+    the Adam that updates them)."""
 
+    network: str
     names: list[str]
     online: list[th.Tensor]
     optimizer: th.optim.Optimizer | None = None
@@ -151,8 +153,6 @@ class Lockstep:
         if vectorize is True and problem:
             raise ValueError(f"this group cannot be vectorised: {problem}")
         self.vectorize = bool(vectorize is True or (vectorize == "auto" and cuda and not problem))
-        self._caller = _Caller(self.models[0].policy)
-        self._stacks: dict[str, _Stacked] = {}
 
     @classmethod
     def build(
@@ -252,32 +252,23 @@ class Lockstep:
         template, steps = _stack_minibatches(drawn, first.device)
         actor, critic = _gather(models, "actor"), _gather(models, "critic")
         actor_target, critic_target = _gather_targets(models, "actor"), _gather_targets(models, "critic")
-        caller = _Caller(first.policy)
-        params = {
-            **dict(zip(actor.names, actor.online, strict=True)),
-            **dict(zip(critic.names, critic.online, strict=True)),
-            **dict(zip(actor_target.names, actor_target.online, strict=True)),
-            **dict(zip(critic_target.names, critic_target.online, strict=True)),
-        }
+        stacks = [actor, critic, actor_target, critic_target]
+        params = {name: tensor for stack in stacks for name, tensor in zip(stack.names, stack.online, strict=True)}
         values: dict[str, list[th.Tensor]] = {}
         clip = clips[0]
+        caller = _Caller(first.policy)
 
-        def critic_loss(run_params: dict[str, th.Tensor], tensors: dict[str, th.Tensor]) -> tuple[th.Tensor, Any]:
-            batch, log = _rebuild(template, tensors), TrainLog()
-            loss = functional_call(
-                caller, run_params, (lambda: first._critic_loss(batch.replay, clip, log, first._target_term(batch)),)
-            )
-            return loss, _logged(log)
+        def per_run(loss: Callable[[Minibatch, TrainLog], th.Tensor]) -> Callable[..., tuple[th.Tensor, Any]]:
+            """``loss`` of the first run's code on each run's parameters and minibatch, with what it logged."""
 
-        def actor_loss(run_params: dict[str, th.Tensor], tensors: dict[str, th.Tensor]) -> tuple[th.Tensor, Any]:
-            batch, log = _rebuild(template, tensors), TrainLog()
-            loss = functional_call(
-                caller, run_params, (lambda: first._guided_actor_loss(batch.replay, first._actor_term(batch, log)),)
-            )
-            return loss, _logged(log)
+            def run_loss(run_params: dict[str, th.Tensor], tensors: dict[str, th.Tensor]) -> tuple[th.Tensor, Any]:
+                batch, log = _rebuild(template, tensors), TrainLog()
+                return functional_call(caller, run_params, (lambda: loss(batch, log),)), _logged(log)
 
-        critic_losses = vmap(critic_loss, randomness="different")
-        actor_losses = vmap(actor_loss, randomness="different")
+            return vmap(run_loss, randomness="different")
+
+        critic_losses = per_run(lambda batch, log: first._critic_loss(batch.replay, clip, log, first._target_term(batch)))
+        actor_losses = per_run(lambda batch, log: first._guided_actor_loss(batch.replay, first._actor_term(batch, log)))
         for tensors in steps:
             for model in models:
                 model._n_updates += 1
@@ -292,7 +283,7 @@ class Lockstep:
                     th._foreach_lerp_(
                         [*actor_target.online, *critic_target.online], [*actor.online, *critic.online], first.tau
                     )
-        _scatter(models, [actor, critic, actor_target, critic_target])
+        _scatter(models, stacks)
         for run, model in enumerate(models):
             log = TrainLog()
             for key, stacked in values.items():
@@ -434,7 +425,7 @@ def _gather(models: list[DDPGFamily], network: str) -> _Stacked:
                 key: th.stack([run[position][key] for run in states]) if key != "step" else states[0][position][key].clone()
                 for key in states[0][position]
             }
-    return _Stacked(names, online, optimizer)
+    return _Stacked(network, names, online, optimizer)
 
 
 def _gather_targets(models: list[DDPGFamily], network: str) -> _Stacked:
@@ -442,7 +433,8 @@ def _gather_targets(models: list[DDPGFamily], network: str) -> _Stacked:
         name.replace(f"policy.{network}.", f"policy.{network}_target.", 1)
         for name in _names(models[0], getattr(models[0], network).optimizer)
     ]
-    return _Stacked(names, [th.stack([_parameter(model, name).detach() for model in models]) for name in names])
+    online = [th.stack([_parameter(model, name).detach() for model in models]) for name in names]
+    return _Stacked(f"{network}_target", names, online)
 
 
 def _scatter(models: list[DDPGFamily], stacks: list[_Stacked]) -> None:
@@ -450,15 +442,12 @@ def _scatter(models: list[DDPGFamily], stacks: list[_Stacked]) -> None:
     with th.no_grad():
         for stack in stacks:
             for run, model in enumerate(models):
-                optimizer = None
-                if stack.optimizer is not None:
-                    optimizer = getattr(model, stack.names[0].split(".")[1]).optimizer
                 for name, tensor in zip(stack.names, stack.online, strict=True):
                     parameter = _parameter(model, name)
                     parameter.copy_(tensor[run])
-                    if optimizer is not None and stack.optimizer is not None and tensor in stack.optimizer.state:
+                    if stack.optimizer is not None and tensor in stack.optimizer.state:
                         state = stack.optimizer.state[tensor]
-                        optimizer.state[parameter] = {
+                        getattr(model, stack.network).optimizer.state[parameter] = {
                             key: value.clone() if key == "step" else value[run].clone() for key, value in state.items()
                         }
 
