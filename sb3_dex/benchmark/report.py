@@ -599,9 +599,9 @@ def plot_curves(records: Sequence[dict[str, Any]], path: Path) -> None:
             mean, std = values.mean(0), values.std(0)
             # One colour and dash per method in every panel, so methods with identical curves stay visible; markers
             # show methods evaluated only once (imitation methods without training).
-            style = dict(color=f"C{index % 10}", linestyle=CURVE_DASHES[index % len(CURVE_DASHES)])
-            (line,) = ax.plot(steps, mean, label=NAMES.get(algo, algo), linewidth=1.6, marker="o", markersize=3, **style)
-            ax.fill_between(steps, mean - std, mean + std, alpha=0.2, color=style["color"])
+            line = _band(
+                ax, steps, mean, mean - std, mean + std, NAMES.get(algo, algo), _style(index), 0.2, marker="o", markersize=3
+            )
             legend.setdefault(index, line)
         ax.set_title(SHORT.get(task, task))
         ax.set_xlabel("env steps")
@@ -681,6 +681,15 @@ def _panels(plt: Any, count: int, width: float = 4.0, height: float = 3.2) -> tu
     return fig, list(axes.flat)
 
 
+def _band(
+    ax: Any, x: Any, y: Any, low: Any, high: Any, label: str, style: dict[str, Any], alpha: float = 0.15, **line: Any
+) -> Any:
+    """A method's line with its shaded band (a CI or ± std) in its own style; returns the line for the legend."""
+    (handle,) = ax.plot(x, y, label=label, linewidth=1.6, **style, **line)
+    ax.fill_between(x, low, high, alpha=alpha, color=style["color"])
+    return handle
+
+
 def _save(plt: Any, fig: Any, path: Path, handles: Sequence[Any]) -> None:
     """A legend under the panels, then the PNG."""
     if handles:
@@ -701,9 +710,7 @@ def plot_profiles(profile_data: dict[str, dict[str, Any]], rank: dict[str, int],
     legend: dict[str, Any] = {}
     for ax, (name, by_algo) in zip(axes, profile_data.items(), strict=True):
         for algo, entry in by_algo.items():
-            style = _style(rank[algo])
-            (line,) = ax.plot(TAUS, entry["profile"], label=NAMES.get(algo, algo), linewidth=1.6, **style)
-            ax.fill_between(TAUS, entry["low"], entry["high"], alpha=0.15, color=style["color"])
+            line = _band(ax, TAUS, entry["profile"], entry["low"], entry["high"], NAMES.get(algo, algo), _style(rank[algo]))
             legend.setdefault(algo, line)
         ax.set_title(f"{name} (shared runs)")
         ax.set_xlabel("score threshold τ")
@@ -723,9 +730,7 @@ def plot_efficiency(curves: dict[str, dict[str, Any]], rank: dict[str, int], pat
     for ax, (name, entry) in zip(axes, curves.items(), strict=True):
         for algo, points in entry["iqm"].items():
             steps, point, low, high = np.array(points, dtype=float).T
-            style = _style(rank[algo])
-            (line,) = ax.plot(steps, point, label=NAMES.get(algo, algo), linewidth=1.6, marker="o", markersize=3, **style)
-            ax.fill_between(steps, low, high, alpha=0.15, color=style["color"])
+            line = _band(ax, steps, point, low, high, NAMES.get(algo, algo), _style(rank[algo]), marker="o", markersize=3)
             legend.setdefault(algo, line)
         ax.set_title(f"{name} (IQM, 95% CI)")
         ax.set_xlabel("env steps")
