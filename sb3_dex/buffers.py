@@ -5,8 +5,10 @@ SB3 buffers with a second, separate *demonstration store* (a buffer of the same 
 
 * ``sample()`` returns the agent batch. By default (``demo_in_replay=True``) the demonstrations also count as
   replay data, as in the DEX reference, whose replay buffer starts pre-filled with the demos: each batch element
-  is drawn uniformly from agent and demo transitions together (and demos are never evicted). With
-  ``demo_in_replay=False`` it is exactly the parent class's ``sample()``, which ``sample_agent()`` always is.
+  is drawn uniformly from agent and demo transitions together (and demos are never evicted), or, with
+  ``demo_ratio=p``, is a demo transition with probability ``p`` however many agent transitions there are (RLPD's
+  symmetric sampling: ``p = 0.5``). With ``demo_in_replay=False`` it is exactly the parent class's ``sample()``,
+  which ``sample_agent()`` always is.
 * ``sample_demos()`` draws a demo batch (HER-relabelled like agent data in the HER buffer) together with the
   *next* demo actions, for the critic-target guidance. Only transitions with a successor in their episode are
   drawn (the reference's ``her_seq`` sampler). With ``next_actions=False`` it draws from every demo transition
@@ -164,6 +166,7 @@ class _DemoStoreMixin:
 
     demo_store: ReplayBuffer | None
     demo_in_replay: bool
+    demo_ratio: float | None
     #: an agent-only batch (what ``sample()`` returns with ``demo_in_replay=False``), defined by each buffer
     sample_agent: Callable[[int, VecNormalize | None], Samples]
     _demo_next_index: np.ndarray
@@ -279,10 +282,22 @@ class _DemoStoreMixin:
             raise RuntimeError("every demonstration episode has a single step: no transition has a next action")
 
     def _demo_share(self) -> float:
-        """The probability that a replay row is a demo transition: demos and stored agent transitions alike (the open
-        episodes, not yet sampleable, are a negligible part of the proportion)."""
+        """The probability that a replay row is a demo transition: ``demo_ratio`` if set, else demos and stored agent
+        transitions alike (the open episodes, not yet sampleable, are a negligible part of the proportion)."""
         n_agent = self.size() * self.n_envs  # type: ignore[attr-defined]
+        # buffers pickled before ``demo_ratio`` existed have no such attribute
+        ratio = getattr(self, "demo_ratio", None)
+        if ratio is not None and n_agent > 0:
+            return ratio
         return self.n_demo_transitions / (self.n_demo_transitions + n_agent)
+
+    def _set_demo_sampling(self, demo_in_replay: bool, demo_ratio: float | None) -> None:
+        if demo_ratio is not None and not (0.0 <= demo_ratio <= 1.0):
+            raise ValueError(f"demo_ratio must be None or a probability in [0, 1], got {demo_ratio!r}")
+        if demo_ratio is not None and not demo_in_replay:
+            raise ValueError("demo_ratio sets the share of demos in replay batches: it needs demo_in_replay=True")
+        self.demo_in_replay = demo_in_replay
+        self.demo_ratio = None if demo_ratio is None else float(demo_ratio)
 
     def _with_next_actions(self, samples: Samples, order: np.ndarray) -> DemoSamples:
         assert self.demo_store is not None
@@ -360,6 +375,8 @@ class DemoHerReplayBuffer(_DemoStoreMixin, HerReplayBuffer):
     :param demo_n_sampled_goal: as ``n_sampled_goal``, for demo batches (default: the same)
     :param demo_goal_selection_strategy: as ``goal_selection_strategy``, for demo batches (default: the same)
     :param demo_in_replay: demos also count as replay data in ``sample()`` (the reference pre-fills its buffer)
+    :param demo_ratio: the share of demo transitions in replay batches (``None``: their share of all stored
+        transitions, as in the reference; ``0.5``: symmetric sampling)
     """
 
     demo_store: HerReplayBuffer | None
@@ -380,6 +397,7 @@ class DemoHerReplayBuffer(_DemoStoreMixin, HerReplayBuffer):
         demo_n_sampled_goal: int | None = None,
         demo_goal_selection_strategy: GoalSelectionStrategy | str | None = None,
         demo_in_replay: bool = True,
+        demo_ratio: float | None = None,
     ):
         check_goal_space(observation_space)
         super().__init__(
@@ -399,7 +417,7 @@ class DemoHerReplayBuffer(_DemoStoreMixin, HerReplayBuffer):
         self.demo_goal_selection_strategy = (
             self.goal_selection_strategy if demo_goal_selection_strategy is None else demo_goal_selection_strategy
         )
-        self.demo_in_replay = demo_in_replay
+        self._set_demo_sampling(demo_in_replay, demo_ratio)
         self.demo_store = None
         self._demo_next_index = self._demo_candidates = np.zeros(0, dtype=np.int64)
         self._valid_index: np.ndarray | None = None
@@ -491,6 +509,8 @@ class DemoReplayBuffer(_DemoStoreMixin, ReplayBuffer):
     :param optimize_memory_usage: SB3's memory-efficient variant
     :param handle_timeout_termination: treat time-limit truncation as non-terminal
     :param demo_in_replay: demos also count as replay data in ``sample()``
+    :param demo_ratio: the share of demo transitions in replay batches (``None``: their share of all stored
+        transitions, as in the reference; ``0.5``: symmetric sampling)
     """
 
     def __init__(
@@ -503,6 +523,7 @@ class DemoReplayBuffer(_DemoStoreMixin, ReplayBuffer):
         optimize_memory_usage: bool = False,
         handle_timeout_termination: bool = True,
         demo_in_replay: bool = True,
+        demo_ratio: float | None = None,
     ):
         if isinstance(observation_space, spaces.Dict):
             raise ValueError("DemoReplayBuffer is for array observations; use DemoHerReplayBuffer for goal-dict observations")
@@ -515,7 +536,7 @@ class DemoReplayBuffer(_DemoStoreMixin, ReplayBuffer):
             optimize_memory_usage=optimize_memory_usage,
             handle_timeout_termination=handle_timeout_termination,
         )
-        self.demo_in_replay = demo_in_replay
+        self._set_demo_sampling(demo_in_replay, demo_ratio)
         self.demo_store = None
         self._demo_next_index = self._demo_candidates = np.zeros(0, dtype=np.int64)
 

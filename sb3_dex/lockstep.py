@@ -267,7 +267,11 @@ class Lockstep:
 
             return vmap(run_loss, randomness="different")
 
-        critic_losses = per_run(lambda batch, log: first._critic_loss(batch.replay, clip, log, first._target_term(batch)))
+        critic_losses = per_run(
+            lambda batch, log: first._critic_loss(
+                batch.replay, clip, log, first._target_term(batch), first._target_proposal(batch)
+            )
+        )
         actor_losses = per_run(lambda batch, log: first._guided_actor_loss(batch.replay, first._actor_term(batch, log)))
         for tensors in steps:
             for model in models:

@@ -31,6 +31,7 @@ from sb3_dex.baselines.sqil import SQIL
 from sb3_dex.baselines.td3 import NormalizedDDPG, NormalizedTD3
 from sb3_dex.baselines.vinn import VINN
 from sb3_dex.dex import DEX
+from sb3_dex.prodex import ProDEX
 
 #: name → (class, constructor keyword arguments on top of the class defaults)
 PRESETS: dict[str, tuple[type[BaseAlgorithm], dict[str, Any]]] = {
@@ -39,6 +40,8 @@ PRESETS: dict[str, tuple[type[BaseAlgorithm], dict[str, Any]]] = {
     "dex_ac": (DEX, {"guidance": "none"}),
     "dex_ra": (DEX, {"guidance": "actor"}),
     "dex_bc": (DEX, {"expert_estimator": "bc"}),
+    # sb3-dex's own method beyond the paper (docs/prodex.md)
+    "prodex": (ProDEX, {}),
     # pure RL (no demonstrations), with the reference's normaliser
     "ddpg_norm": (NormalizedDDPG, {}),
     "td3_norm": (NormalizedTD3, {}),

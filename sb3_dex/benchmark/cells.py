@@ -130,6 +130,8 @@ SWEEPS: dict[str, tuple[list[str], list[str], list[int], dict[str, Any]]] = {
     # Fig. 4: the guidance weight and the number of neighbours
     "alpha": (["dex"], PSM + BIPSM, [0, 1, 2], {"overrides": [{"alpha": a} for a in (0.0, 1.0, 5.0, 10.0, 20.0)]}),
     "k": (["dex"], PSM + BIPSM, [0, 1, 2], {"overrides": [{"k": k} for k in (1, 3, 5, 7, 9)]}),
+    # sb3-dex's own method (docs/prodex.md), the bimanual tasks first
+    "prodex": (["prodex"], BIPSM + PSM + ECM, [0, 1, 2], {}),
 }
 
 

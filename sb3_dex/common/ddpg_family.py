@@ -2,7 +2,8 @@
 
 A gradient step is SB3's TD3 step: a critic step towards ``r + γ·min Q'(s', π'(s') + ε)``, and every
 ``policy_delay`` steps an actor step on ``-Q(s, π(s))`` and a soft update of the targets. Methods add their terms
-through two hooks, :meth:`DDPGFamily._target_term` (subtracted from the critic target) and
+through three hooks, :meth:`DDPGFamily._target_term` (subtracted from the critic target),
+:meth:`DDPGFamily._target_proposal` (an action the target may bootstrap from instead of the target policy's) and
 :meth:`DDPGFamily._actor_term` (added to the actor loss), and draw what those terms need (demo batches, expert
 estimates) in :meth:`DDPGFamily._draw_minibatches`.
 
@@ -149,7 +150,8 @@ class DDPGFamily(NormalizedOffPolicyMixin, TD3):
         """One TD3 step on ``batch``: the critic, then (every ``policy_delay`` steps) the actor and the targets.
 
         A method that overrides it must also say so in :meth:`_plain_step`."""
-        log.add(critic_loss=self._critic_step(batch.replay, target_clip, log, self._target_term(batch)))
+        term, proposal = self._target_term(batch), self._target_proposal(batch)
+        log.add(critic_loss=self._critic_step(batch.replay, target_clip, log, term, proposal))
         if self._n_updates % self.policy_delay == 0:
             log.add(actor_loss=self._actor_step(batch.replay, self._actor_term(batch, log)))
             self._update_targets()
@@ -168,25 +170,45 @@ class DDPGFamily(NormalizedOffPolicyMixin, TD3):
         """What the method subtracts from the critic target of ``batch``; None: nothing."""
         return None
 
+    def _target_proposal(self, batch: Minibatch) -> th.Tensor | None:
+        """Actions at the next states of ``batch`` that the critic target bootstraps from wherever the target critic
+        values them above the target policy's; None: always the target policy's."""
+        return None
+
     def _actor_term(self, batch: Minibatch, log: TrainLog) -> ActorTerm | None:
         """What the method adds to the actor loss of ``batch``; None: nothing."""
         return None
 
     # ------------------------------------------------------------------------------------- update steps
     def _critic_step(
-        self, data: Any, target_clip: tuple[float, float] | None, log: TrainLog, term: TargetTerm | None = None
+        self,
+        data: Any,
+        target_clip: tuple[float, float] | None,
+        log: TrainLog,
+        term: TargetTerm | None = None,
+        proposal: th.Tensor | None = None,
     ) -> th.Tensor:
         """One critic update on :meth:`_critic_loss`."""
-        return optimize(self.critic.optimizer, self._critic_loss(data, target_clip, log, term))
+        return optimize(self.critic.optimizer, self._critic_loss(data, target_clip, log, term, proposal))
 
     def _critic_loss(
-        self, data: Any, target_clip: tuple[float, float] | None, log: TrainLog, term: TargetTerm | None = None
+        self,
+        data: Any,
+        target_clip: tuple[float, float] | None,
+        log: TrainLog,
+        term: TargetTerm | None = None,
+        proposal: th.Tensor | None = None,
     ) -> th.Tensor:
-        """The critic's loss towards ``r + γ·min Q'(s', π'(s') + ε) - term(π'(s') + ε)``, clipped if asked."""
+        """The critic's loss towards ``r + γ·min Q'(s', a') - term(π'(s') + ε)``, clipped if asked, where ``a'`` is
+        ``π'(s') + ε``, or the ``proposal`` wherever the target critic values it higher."""
         discounts = data.discounts if data.discounts is not None else self.gamma
         with th.no_grad():
             next_actions = self._target_actions(data)
-            next_q_values = smallest(q_values(self.critic_target, data.next_observations, next_actions))
+            if proposal is None:
+                next_q_values = smallest(q_values(self.critic_target, data.next_observations, next_actions))
+            else:
+                _, next_q_values, chosen = preferred(self.critic_target, data.next_observations, next_actions, proposal)
+                log.add(target_proposal_rate=chosen.float().mean())
             target_q_values = data.rewards + (1 - data.dones) * discounts * next_q_values
             if term is not None:
                 target_q_values = target_q_values - term(next_actions)
@@ -308,6 +330,17 @@ def q_values(
     q_input = th.cat([states, actions], dim=1)
     q_networks = critic.q_networks[:1] if first_only else critic.q_networks
     return tuple(q_net(q_input) for q_net in q_networks)
+
+
+def preferred(
+    critic: ContinuousCritic, states: th.Tensor, actions: th.Tensor, proposals: th.Tensor
+) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+    """Per row, whichever of ``actions`` and ``proposals`` the critic values higher (clipped double Q), its value,
+    and whether it is the proposal (ties keep ``actions``)."""
+    both = q_values(critic, states.repeat(2, 1), th.cat((actions, proposals)))
+    own_q, proposal_q = smallest(both).chunk(2)
+    chosen = proposal_q > own_q
+    return th.where(chosen, proposals, actions), th.maximum(own_q, proposal_q), chosen
 
 
 def smallest(values: tuple[th.Tensor, ...]) -> th.Tensor:

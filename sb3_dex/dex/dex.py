@@ -258,7 +258,7 @@ class DEX(DemoLearningMixin, DDPGFamily):
         ``(s_d, a_d)`` for the actor term, ``(s'_d, a'_d)`` for the target), and Eq. 5's ``π̂ᵉ(s)``, ``π̂ᵉ(s')`` at
         the replay states, all at once (an online BC estimate changes every step: it is made in the step)."""
         batch = super()._draw_minibatches(n_batches, batch_size)
-        if not self._guided():
+        if not self._uses_estimates():
             # with α = 0 no demo batch is drawn at all, so DEX reduces to TD3 + HER exactly (same random stream)
             return batch
         batch.alpha = self._current_alpha()
@@ -317,8 +317,12 @@ class DEX(DemoLearningMixin, DDPGFamily):
     def _guided(self) -> bool:
         return self._current_alpha() > 0 and self.guidance != "none"
 
+    def _uses_estimates(self) -> bool:
+        """Whether the gradient steps need the expert estimates (DEX: only for its guidance terms)."""
+        return self._guided()
+
     def _trains_bc_online(self) -> bool:
-        return self._guided() and isinstance(self.expert, BCExpert) and self.expert.online
+        return self._uses_estimates() and isinstance(self.expert, BCExpert) and self.expert.online
 
     def _current_alpha(self) -> float:
         value = self.alpha(self._current_progress_remaining) if callable(self.alpha) else self.alpha

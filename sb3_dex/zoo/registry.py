@@ -20,6 +20,7 @@ logger = logging.getLogger("sb3_dex.zoo")
 #: ``--algo`` name -> ``"module:Class"``
 ALGOS: dict[str, str] = {
     "dex": "sb3_dex.dex:DEX",
+    "prodex": "sb3_dex.prodex:ProDEX",
 }
 
 #: modules whose exported algorithm classes are registered as well

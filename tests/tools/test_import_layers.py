@@ -20,6 +20,7 @@ LAYERS: list[tuple[str, list[str]]] = [
     ("data and estimation", ["sb3_dex.demos", "sb3_dex.buffers", "sb3_dex.estimators", "sb3_dex.normalization"]),
     ("shared algorithm machinery", ["sb3_dex.common", "sb3_dex.demo_learning"]),
     ("DEX", ["sb3_dex.dex"]),
+    ("methods built on DEX", ["sb3_dex.prodex"]),
     ("baselines", ["sb3_dex.baselines"]),
     ("many runs", ["sb3_dex.lockstep"]),
     # the package itself is the public API: it re-exports the layers below and registers the SurRoL ids (compat);

@@ -1,0 +1,3 @@
+from sb3_dex.prodex.prodex import ProDEX
+
+__all__ = ["ProDEX"]
