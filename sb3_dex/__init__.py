@@ -7,6 +7,7 @@ from sb3_dex.compat import surrol as _surrol  # noqa: F401  (registers the SurRo
 from sb3_dex.demos import Demonstrations, Episode, collect_demonstrations
 from sb3_dex.dex import DEX, DEXPolicy
 from sb3_dex.estimators import BCExpert, ExpertEstimator, KNNExpert
+from sb3_dex.prodex import ProDEX
 from sb3_dex.version import __version__
 
 _logger = logging.getLogger("sb3_dex")
@@ -28,6 +29,7 @@ __all__ = [
     "Episode",
     "ExpertEstimator",
     "KNNExpert",
+    "ProDEX",
     "__version__",
     "collect_demonstrations",
 ]

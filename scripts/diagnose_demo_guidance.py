@@ -1,7 +1,7 @@
 """Where demo-guided learning fails: DEX's expert estimate and the task phases along the agent's own episodes.
 
-Trains DEX with the paper's settings on one task and, every ``--every`` env steps, runs ``--episodes``
-deterministic episodes of a separate env. At every step of them it records
+Trains DEX with the paper's settings (or ProDEX, ``--algo prodex``, docs/prodex.md) on one task and, every
+``--every`` env steps, runs ``--episodes`` deterministic episodes of a separate env. At every step of them it records
 
 * the agent's action a = π(s) and the scripted expert's action e at the same env state (the expert is queried once
   per step on the agent's trajectory, as demo collection queries it, so its waypoint plan advances only when the
@@ -332,6 +332,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", required=True, choices=sorted(PROBES))
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--algo", choices=["dex", "prodex"], default="dex", help="DEX, or ProDEX (docs/prodex.md)")
     parser.add_argument("--steps", type=int, default=30_000)
     parser.add_argument("--every", type=int, default=10_000)
     parser.add_argument("--episodes", type=int, default=10)
@@ -346,9 +347,11 @@ def main() -> None:
     eval_seed = 1_000_000 + 1000 * args.seed
     started = time.time()
     env, eval_env = gym.make(args.env), gym.make(args.env)
-    model = sb3_dex.DEX("MultiInputPolicy", env, seed=args.seed, demo_cache_dir=DEMO_CACHE, device="cpu")
+    algorithm = {"dex": sb3_dex.DEX, "prodex": sb3_dex.ProDEX}[args.algo]
+    model = algorithm("MultiInputPolicy", env, seed=args.seed, demo_cache_dir=DEMO_CACHE, device="cpu")
     result: dict[str, Any] = {
         "env": args.env,
+        "algo": args.algo,
         "seed": args.seed,
         "steps": args.steps,
         "every": args.every,

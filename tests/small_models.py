@@ -35,10 +35,10 @@ TINY = [
 FAST = dict(learning_starts=50, batch_size=32, demo_batch_size=32, train_freq=25, gradient_steps=5, buffer_size=5000)
 
 
-def small_dex(env: gym.Env, **kwargs) -> DEX:
-    """DEX with tiny networks and few updates; ``kwargs`` override any setting."""
+def small_dex(env: gym.Env, algo: type[DEX] = DEX, **kwargs) -> DEX:
+    """DEX (or a subclass, ``algo``) with tiny networks and few updates; ``kwargs`` override any setting."""
     params = {**FAST, "policy_kwargs": dict(net_arch=[32, 32]), "seed": 0, **kwargs}
-    return DEX("MultiInputPolicy" if isinstance(env.observation_space, gym.spaces.Dict) else "MlpPolicy", env, **params)
+    return algo("MultiInputPolicy" if isinstance(env.observation_space, gym.spaces.Dict) else "MlpPolicy", env, **params)
 
 
 def assert_same_networks(reference: BaseAlgorithm, model: BaseAlgorithm) -> None:

@@ -29,6 +29,7 @@ TABLE_TASKS = ECM + PSM + BIPSM
 DOMAINS = {"ECM": ECM, "PSM": PSM, "Bi-PSM": BIPSM}
 NAMES = {
     "dex": "DEX",
+    "prodex": "ProDEX",
     "dex_ac": "DEX-AC",
     "dex_ra": "DEX-RA",
     "dex_bc": "DEX-BC",
@@ -777,6 +778,7 @@ def comparisons(records: Sequence[dict[str, Any]], reps: int = 20_000) -> dict[s
     return {
         "shared": shared,
         "improvement": improvement(data, reps),
+        "improvement_prodex": improvement(data, reps, reference="prodex"),
         "profiles": profiles(data, shared, reps),
         "efficiency": efficiency(data, reps),
         "sweeps": sweep_scores(records),
@@ -818,6 +820,13 @@ def comparison_sections(
         ]
     else:
         lines.append("No DEX runs in Table I's setting yet.")
+    if results.get("improvement_prodex"):
+        lines += [
+            "",
+            "P(ProDEX > X), the same for [ProDEX](prodex.md), sb3-dex's own method, against each other method:",
+            "",
+            improvement_table(results["improvement_prodex"], reference="prodex"),
+        ]
     if results["efficiency"]:
         lines += [
             "",

@@ -2,20 +2,25 @@
 
 from __future__ import annotations
 
-from typing import Any, ClassVar, TypeVar, cast
+from typing import Any, ClassVar, Literal, TypeVar, cast
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.noise import ActionNoise
-from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import obs_as_tensor
 
-from sb3_dex.common.ddpg_family import ActorTerm, Minibatch, preferred
+from sb3_dex.buffers import DemoHerReplayBuffer, DemoReplayBuffer
+from sb3_dex.common.ddpg_family import ActorTerm, Minibatch, UpdateLoop, preferred
+from sb3_dex.common.demo_learning import DemoSource
+from sb3_dex.common.off_policy import TargetClip
 from sb3_dex.common.policies import DEXPolicy
 from sb3_dex.common.training import TrainLog
 from sb3_dex.dex import DEX
-from sb3_dex.estimators import action_distance
+from sb3_dex.dex.dex import Guidance
+from sb3_dex.estimators import ExpertEstimator, action_distance
 
 SelfProDEX = TypeVar("SelfProDEX", bound="ProDEX")
 
@@ -49,12 +54,55 @@ class ProDEX(DEX):
 
     :param policy: policy class or alias (``"MultiInputPolicy"`` for goal envs, ``"MlpPolicy"``)
     :param env: the environment (gymnasium id, env or VecEnv)
+    :param learning_rate: learning rate of actor and critic (constant or schedule)
+    :param buffer_size: replay buffer capacity (agent transitions)
+    :param learning_starts: random-action warm-up steps before learning
+    :param batch_size: agent minibatch size
+    :param tau: soft target update coefficient
+    :param gamma: discount factor
+    :param train_freq: update the model every ``train_freq`` steps (or ``(n, "episode")``)
+    :param gradient_steps: gradient steps per update
+    :param action_noise: exploration noise; ``"auto"``: Gaussian with std 0.1 (the paper's), ``None``: none
+    :param replay_buffer_class: ``None`` picks :class:`DemoHerReplayBuffer` for goal envs and :class:`DemoReplayBuffer`
+        otherwise; any replay buffer class with ``add_demonstrations``/``sample_demos`` works
+    :param replay_buffer_kwargs: keyword arguments of the replay buffer (e.g. ``n_sampled_goal``, ``demo_in_replay``);
+        for sb3-dex's demo buffers ``demo_ratio`` defaults to 0.5 here (symmetric sampling)
+    :param optimize_memory_usage: SB3's memory-efficient buffer variant (not with HER)
+    :param n_steps: n-step returns (only with SB3's default buffers, so only 1 here)
+    :param policy_delay: update the actor every ``policy_delay`` critic updates (DDPG/DEX: 1)
+    :param target_policy_noise: std of the target-policy smoothing noise (DDPG/DEX: 0)
+    :param target_noise_clip: clip of the target-policy smoothing noise
+    :param alpha: guidance weight α (paper: 5), a float or a schedule of the remaining progress (1 → 0)
+    :param guidance: where the guidance term applies: ``"both"`` (DEX), ``"actor"`` (DEX-RA) or ``"none"`` (DEX-AC)
     :param propose: act with the critic's choice between ``π(s)`` and ``π̂ᵉ(s)`` (plus the exploration noise)
     :param bootstrap_proposal: bootstrap the critic target from ``π̂ᵉ(s')`` where the target critic values it higher
     :param q_filter: apply the actor's guidance term only where the critic values ``π̂ᵉ(s)`` above ``π(s)``
-    :param kwargs: the arguments of :class:`~sb3_dex.DEX` (``alpha``, ``k``, ``demonstrations``, ``n_demos``, ...);
-        ProDEX's defaults differ in ``policy_kwargs`` (``n_critics=2``) and ``replay_buffer_kwargs``
-        (``demo_ratio=0.5``), each of which an explicit value replaces key by key
+    :param expert_estimator: ``"knn"`` (kNN-LWR, default), ``"bc"`` (DEX-BC) or an :class:`ExpertEstimator`
+    :param k: neighbours of the kNN estimator (paper: 5)
+    :param knn_support: kNN support set: ``"batch"``, a fresh demo minibatch per gradient step (paper and reference),
+        or ``"all"``, every demo transition (its original goals)
+    :param demo_batch_size: size of the demo minibatch drawn per gradient step
+    :param demonstrations: demo file, :class:`~sb3_dex.demos.Demonstrations`, list of episodes, or ``None`` (collect)
+    :param n_demos: episodes to collect when ``demonstrations`` is None (paper: 100)
+    :param demo_seed: seed of the demo collection (default: the model's seed, else 0; the seed used is saved with the
+        model, so a reloaded model collects, or loads from the cache, the same episodes)
+    :param demo_cache_dir: folder of the demo cache (default ``$SB3_DEX_CACHE_DIR`` or ``~/.cache/sb3_dex/demos``)
+    :param trust_demo_file: allow pickle when reading SurRoL-style demo files (only for files you trust)
+    :param action_l2: weight of the actor's action penalty ``mean(π(s)²)`` (reference: 1)
+    :param target_clip: clip of the critic target: ``"auto"`` uses ``[-5/(1-γ), 0]`` when all rewards seen before the
+        first update (demos included) are sparse in {-1, 0}, and no clip otherwise; a ``(low, high)`` pair; or ``None``
+    :param bc_kwargs: options of the BC estimator (``net_arch``, ``learning_rate``, ``pretrain_steps``, ``online``)
+    :param update_loop: ``"fast"``: every minibatch, demo batch and kNN estimate of a ``train()`` call drawn in one go,
+        fused optimiser and target updates; ``"reference"``: one minibatch at a time with SB3's own calls, so that
+        with α = 0 DEX is SB3's TD3 + HER bit for bit (see :mod:`sb3_dex.common.ddpg_family`)
+    :param stats_window_size: window of the rollout statistics
+    :param tensorboard_log: tensorboard log folder
+    :param policy_kwargs: policy keyword arguments (see :class:`~sb3_dex.common.policies.DEXPolicy`); ``n_critics``
+        defaults to 2 here
+    :param verbose: 0 silent, 1 info, 2 debug
+    :param seed: random seed
+    :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``
+    :param _init_setup_model: build the networks at construction
     """
 
     #: TD3's twin critics: the proposals are chosen by the clipped double-Q value
@@ -67,26 +115,105 @@ class ProDEX(DEX):
         self,
         policy: str | type[DEXPolicy],
         env: GymEnv | str | None,
+        learning_rate: float | Schedule = 1e-3,
+        buffer_size: int = 1_000_000,
+        learning_starts: int = 1000,
+        batch_size: int = 128,
+        tau: float = 0.005,
+        gamma: float = 0.99,
+        train_freq: int | tuple[int, str] = 50,
+        gradient_steps: int = 40,
+        action_noise: ActionNoise | Literal["auto"] | None = "auto",
+        replay_buffer_class: type[ReplayBuffer] | None = None,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        optimize_memory_usage: bool = False,
+        n_steps: int = 1,
+        policy_delay: int = 1,
+        target_policy_noise: float = 0.0,
+        target_noise_clip: float = 0.0,
+        alpha: float | Schedule = 5.0,
+        guidance: Guidance = "both",
         propose: bool = True,
         bootstrap_proposal: bool = True,
         q_filter: bool = True,
-        **kwargs: Any,
+        expert_estimator: str | ExpertEstimator = "knn",
+        k: int = 5,
+        knn_support: Literal["batch", "all"] = "batch",
+        demo_batch_size: int = 128,
+        demonstrations: DemoSource = None,
+        n_demos: int = 100,
+        demo_seed: int | None = None,
+        demo_cache_dir: str | None = None,
+        trust_demo_file: bool = False,
+        action_l2: float = 1.0,
+        target_clip: TargetClip = "auto",
+        bc_kwargs: dict[str, Any] | None = None,
+        update_loop: UpdateLoop = "fast",
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
     ):
         for name, value in (("propose", propose), ("bootstrap_proposal", bootstrap_proposal), ("q_filter", q_filter)):
             if not isinstance(value, (bool, np.bool_)):
                 raise TypeError(f"{name} must be True or False, got {value!r}")
-        buffer_kwargs = kwargs.get("replay_buffer_kwargs") or {}
-        # the demo share is a buffer setting: only for the demo buffers that DEX picks itself
-        if kwargs.get("replay_buffer_class") is None:
-            kwargs["replay_buffer_kwargs"] = {"demo_ratio": self.default_demo_ratio, **buffer_kwargs}
-        init_setup_model = kwargs.pop("_init_setup_model", True)
-        super().__init__(policy, env, _init_setup_model=False, **kwargs)
+        # the demo share is a setting of sb3-dex's demo buffers; another buffer class keeps its own sampling
+        demo_buffer = isinstance(replay_buffer_class, type) and issubclass(
+            replay_buffer_class, (DemoHerReplayBuffer, DemoReplayBuffer)
+        )
+        if replay_buffer_class is None or demo_buffer:
+            replay_buffer_kwargs = {"demo_ratio": self.default_demo_ratio, **(replay_buffer_kwargs or {})}
+        super().__init__(
+            policy,
+            env,
+            learning_rate=learning_rate,
+            buffer_size=buffer_size,
+            learning_starts=learning_starts,
+            batch_size=batch_size,
+            tau=tau,
+            gamma=gamma,
+            train_freq=train_freq,
+            gradient_steps=gradient_steps,
+            action_noise=action_noise,
+            replay_buffer_class=replay_buffer_class,
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            optimize_memory_usage=optimize_memory_usage,
+            n_steps=n_steps,
+            policy_delay=policy_delay,
+            target_policy_noise=target_policy_noise,
+            target_noise_clip=target_noise_clip,
+            alpha=alpha,
+            guidance=guidance,
+            expert_estimator=expert_estimator,
+            k=k,
+            knn_support=knn_support,
+            demo_batch_size=demo_batch_size,
+            demonstrations=demonstrations,
+            n_demos=n_demos,
+            demo_seed=demo_seed,
+            demo_cache_dir=demo_cache_dir,
+            trust_demo_file=trust_demo_file,
+            action_l2=action_l2,
+            target_clip=target_clip,
+            bc_kwargs=bc_kwargs,
+            update_loop=update_loop,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            policy_kwargs=policy_kwargs,
+            verbose=verbose,
+            seed=seed,
+            device=device,
+            _init_setup_model=False,
+        )
         self.propose = bool(propose)
         self.bootstrap_proposal = bool(bootstrap_proposal)
         self.q_filter = bool(q_filter)
         self._acting_support: tuple[th.Tensor, th.Tensor] | None = None
         self._proposal_counts = np.zeros(2, dtype=np.int64)  # (steps that took the proposal, guided acting steps)
-        if init_setup_model:
+        if _init_setup_model:
             self._setup_model()
 
     # ---------------------------------------------------------------------------------------- the update

@@ -33,6 +33,7 @@ NOT_EXECUTED = {
         "ort.InferenceSession": "needs the exported policy.onnx and live observations",
     },
     "docs/benchmark.md": {"lockstep.train(": "trains eight DEX runs for 100k steps (hours on a CPU)"},
+    "docs/prodex.md": {"model.learn(100_000)": "trains ProDEX for 100k steps (30-50 minutes)"},
     "docs/demos.md": {"models.append(model.learn(4000))": "trains two models for 4000 steps (about 4 minutes)"},
     "docs/surrol.md": {
         "SurRoL/": "needs SurRoL, installed from its repository",

@@ -333,7 +333,7 @@ def test_baseline_ymls_have_the_references_pure_rl_settings(algo, algorithm, lea
 
 
 #: the packaged files of sb3-dex's own algorithms (dex.yml above; ddpg/td3/sac.yml are for SB3's classes)
-OWN_FILES = ["amp", "awac", "bc", "col", "ddpg_norm", "ddpgbc", "sac_norm", "sqil", "td3_norm", "vinn"]
+OWN_FILES = ["amp", "awac", "bc", "col", "ddpg_norm", "ddpgbc", "prodex", "sac_norm", "sqil", "td3_norm", "vinn"]
 
 
 def test_every_algorithm_that_sb3_dex_registers_has_a_packaged_file():
@@ -369,6 +369,8 @@ def test_baseline_files_have_the_reference_settings_and_every_entry_builds_throu
         if "buffer_size" in entry:
             assert entry["buffer_size"] == 100_000
             her = {"n_sampled_goal": 4, "goal_selection_strategy": "future"}
+            if algo == "prodex":
+                her["demo_ratio"] = 0.5
             assert eval(entry.get("replay_buffer_kwargs", "None")) == (her if goal else None), env_id
 
         manager = _manager(tmp_path / env_id, None, algo=algo, env_id=env_id, hyperparams=cheap, device="cpu", verbose=0)

@@ -1,0 +1,196 @@
+"""ProDEX: each of its terms changes the update as documented, it is DEX with them switched off, and it saves,
+loads, registers and runs in a lockstep group like the other methods."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from small_models import small_dex
+from stable_baselines3.common.logger import configure
+
+from sb3_dex import DEX
+from sb3_dex.baselines import make_model
+from sb3_dex.benchmark.cells import preset_cells
+from sb3_dex.common.ddpg_family import preferred, q_values, smallest
+from sb3_dex.common.training import TrainLog
+from sb3_dex.estimators import action_distance
+from sb3_dex.lockstep import Lockstep
+from sb3_dex.prodex import ProDEX
+from sb3_dex.zoo.registry import registered_algorithms
+
+ENV = "PointPickPlace-v0"
+#: ProDEX with every addition switched off, one critic and the reference's demo share: DEX's settings
+AS_DEX = dict(
+    propose=False,
+    bootstrap_proposal=False,
+    q_filter=False,
+    policy_kwargs=dict(net_arch=[32, 32], n_critics=1),
+    replay_buffer_kwargs=dict(demo_ratio=None),
+)
+
+
+def _prodex(**kwargs) -> ProDEX:
+    return small_dex(gym.make(ENV), algo=ProDEX, **{"n_demos": 3, **kwargs})
+
+
+def _trained(**kwargs) -> ProDEX:
+    model = _prodex(**kwargs)
+    model.learn(200)
+    model.set_logger(configure(None, []))
+    return model
+
+
+def test_with_its_additions_off_it_is_dex_bit_for_bit():
+    dex = small_dex(gym.make(ENV), n_demos=3)
+    dex.learn(300)
+    prodex = _prodex(**AS_DEX)
+    prodex.learn(300)
+    expected, params = dex.policy.state_dict(), prodex.policy.state_dict()
+    assert set(expected) == set(params) and all(th.equal(value, params[key]) for key, value in expected.items())
+
+
+def test_its_defaults_are_twin_critics_and_symmetric_sampling():
+    model = _prodex()
+    assert len(model.critic.q_networks) == 2 and len(DEX("MultiInputPolicy", gym.make(ENV), n_demos=3).critic.q_networks) == 1
+    assert model.replay_buffer.demo_ratio == 0.5
+    model.learn(100)
+    assert model.replay_buffer._demo_share() == 0.5
+
+
+def test_symmetric_sampling_puts_half_of_each_batch_on_the_demos():
+    model = _trained()
+    buffer = model.replay_buffer
+    np.random.seed(0)
+    batch = buffer.sample_minibatches(40, 64)
+    demo_actions = buffer.demo_store.actions[: buffer.n_demo_transitions, 0]
+    from_demos = (batch.actions.numpy()[:, None, :] == demo_actions[None]).all(-1).any(-1)
+    assert from_demos.mean() == pytest.approx(0.5, abs=0.05)
+
+
+def test_preferred_takes_the_higher_valued_action_per_row():
+    model = _trained()
+    states = th.randn(64, model.policy.normalizer.state_dim)
+    own, proposal = th.rand(64, 3) * 2 - 1, th.rand(64, 3) * 2 - 1
+    actions, values, chosen = preferred(model.critic, states, own, proposal)
+    own_q, proposal_q = (smallest(q_values(model.critic, states, a)) for a in (own, proposal))
+    assert th.equal(chosen, proposal_q > own_q) and 0 < chosen.float().mean() < 1
+    assert th.equal(actions, th.where(chosen, proposal, own)) and th.equal(values, th.maximum(own_q, proposal_q))
+
+
+def test_the_target_bootstraps_from_the_proposal_where_the_target_critic_prefers_it():
+    model = _trained()
+    batch = model._draw_minibatches(1, 32)
+    data, log = batch.replay, TrainLog()
+    proposal = model._target_proposal(batch)
+    assert proposal is batch.expert_next
+    with th.no_grad():
+        own = model._target_actions(data)
+        own_q, proposal_q = (smallest(q_values(model.critic_target, data.next_observations, a)) for a in (own, proposal))
+        penalty = batch.alpha * action_distance(own, proposal).unsqueeze(-1)
+        expected = data.rewards + (1 - data.dones) * model.gamma * th.maximum(own_q, proposal_q) - penalty
+        current = smallest(q_values(model.critic, data.observations, data.actions))
+    loss = model._critic_loss(data, None, log, model._target_term(batch), proposal)
+    assert (proposal_q > own_q).any()
+    # both critics are regressed to the same target
+    twin = [q(th.cat([data.observations, data.actions], 1)) for q in model.critic.q_networks]
+    assert loss.item() == pytest.approx(sum(th.nn.functional.mse_loss(q, expected) for q in twin).item(), rel=1e-5)
+    without = model._critic_loss(data, None, TrainLog(), model._target_term(batch))
+    assert without.item() != pytest.approx(loss.item())
+    assert "target_proposal_rate" in log.values and current.shape == expected.shape
+
+
+def test_the_guidance_counts_only_where_the_critic_prefers_the_estimate():
+    model = _trained()
+    batch = model._draw_minibatches(1, 32)
+    states, expert = batch.replay.observations, batch.expert
+    actions_pi = model.actor.mu(states)
+    filtered = model._actor_term(batch, TrainLog())(actions_pi)
+    _, _, expert_better = preferred(model.critic, states, actions_pi.detach(), expert)
+    distances = action_distance(actions_pi, expert)
+    assert filtered.item() == pytest.approx((batch.alpha * (distances * expert_better.squeeze(-1)).mean()).item())
+    model.q_filter = False
+    assert model._actor_term(batch, TrainLog())(actions_pi).item() == pytest.approx(batch.alpha * distances.mean().item())
+    assert 0 < expert_better.float().mean() < 1
+
+
+def test_it_explores_around_the_action_the_critic_prefers():
+    model = _trained()
+    with th.no_grad():
+        states = model.policy.state({k: th.as_tensor(v) for k, v in model._last_obs.items()})
+        own, proposal = model.actor.mu(states), model._proposal(states)
+        expected, _, chosen = preferred(model.critic, states, own, proposal)
+    _, scaled = model._sample_action(0, action_noise=None)
+    assert np.allclose(scaled, expected.numpy(), atol=1e-6)
+    # the acting proposal is the kNN estimate over every demo transition
+    support = model._as_states(model.replay_buffer.demo_transitions(None, next_actions=False))
+    assert th.allclose(proposal, model.expert.estimate(states, support.observations, support.actions))
+    model.propose = False
+    _, scaled = model._sample_action(0, action_noise=None)
+    assert np.allclose(scaled, own.numpy(), atol=1e-6)
+    assert model._proposal_counts[1] == 1 and model._proposal_counts[0] == int(chosen.sum())
+
+
+def test_each_addition_changes_what_is_learnt():
+    reference = _trained()
+    for switched_off in ("propose", "bootstrap_proposal", "q_filter"):
+        other = _trained(**{switched_off: False})
+        pairs = zip(reference.policy.parameters(), other.policy.parameters(), strict=True)
+        assert any(not th.equal(a, b) for a, b in pairs), switched_off
+
+
+def test_it_logs_how_often_the_proposals_win():
+    model = _prodex()
+    model.learn(300)
+    values = model.logger.name_to_value
+    for key in ("rollout/proposal_rate", "train/target_proposal_rate", "train/q_filter_rate"):
+        assert 0.0 <= values[key] <= 1.0, key
+
+
+def test_save_and_load_keep_its_settings_networks_and_buffer(tmp_path):
+    model = _trained(q_filter=False)
+    model.save(tmp_path / "prodex.zip")
+    model.save_replay_buffer(tmp_path / "buffer.pkl")
+    loaded = ProDEX.load(tmp_path / "prodex.zip", env=gym.make(ENV))
+    loaded.load_replay_buffer(tmp_path / "buffer.pkl")
+    assert (loaded.propose, loaded.bootstrap_proposal, loaded.q_filter) == (True, True, False)
+    assert loaded.replay_buffer.demo_ratio == 0.5 and len(loaded.critic.q_networks) == 2
+    obs = model._last_obs
+    assert np.array_equal(model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0])
+    loaded.learn(100, reset_num_timesteps=False)
+    assert loaded.num_timesteps == 300
+
+
+def test_it_is_registered_for_the_zoo_the_presets_and_the_benchmark():
+    assert registered_algorithms()["prodex"] is ProDEX
+    assert isinstance(make_model("prodex", ENV, n_demos=3), ProDEX)
+    cells = preset_cells("prodex")
+    assert {c.algo for c in cells} == {"prodex"} and cells[0].task in ("NeedleRegrasp-v0", "BiPegTransfer-v0")
+    assert len(cells) == 30
+
+
+@pytest.mark.parametrize("vectorize", [False, True])
+def test_a_lockstep_group_of_one_is_the_run_alone(vectorize):
+    alone = _prodex(seed=2)
+    alone.learn(300)
+    group = Lockstep.build(lambda index, seed: _prodex(seed=seed), [2], vectorize=vectorize)
+    group.learn(300)
+    pairs = zip(alone.policy.parameters(), group.models[0].policy.parameters(), strict=True)
+    difference = max((a - b).abs().max().item() for a, b in pairs)
+    assert difference <= (1e-5 if vectorize else 0.0)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error"),
+    [
+        ({"propose": "yes"}, TypeError),
+        ({"q_filter": 1}, TypeError),
+        ({"replay_buffer_kwargs": {"demo_ratio": 1.5}}, ValueError),
+        ({"replay_buffer_kwargs": {"demo_ratio": float("nan")}}, ValueError),
+        ({"replay_buffer_kwargs": {"demo_ratio": 0.5, "demo_in_replay": False}}, ValueError),
+    ],
+)
+def test_bad_settings_are_refused_with_a_clear_error(kwargs, error):
+    with pytest.raises(error, match=r"propose|q_filter|demo_ratio"):
+        _prodex(**kwargs)
