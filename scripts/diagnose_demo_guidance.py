@@ -28,6 +28,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import ast
 import importlib
 import json
 import time
@@ -333,6 +334,9 @@ def main() -> None:
     parser.add_argument("--env", required=True, choices=sorted(PROBES))
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--algo", choices=["dex", "prodex"], default="dex", help="DEX, or ProDEX (docs/prodex.md)")
+    parser.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="a constructor argument (a Python literal)"
+    )
     parser.add_argument("--steps", type=int, default=30_000)
     parser.add_argument("--every", type=int, default=10_000)
     parser.add_argument("--episodes", type=int, default=10)
@@ -348,7 +352,8 @@ def main() -> None:
     started = time.time()
     env, eval_env = gym.make(args.env), gym.make(args.env)
     algorithm = {"dex": sb3_dex.DEX, "prodex": sb3_dex.ProDEX}[args.algo]
-    model = algorithm("MultiInputPolicy", env, seed=args.seed, demo_cache_dir=DEMO_CACHE, device="cpu")
+    settings = {key: ast.literal_eval(value) for key, _, value in (item.partition("=") for item in args.set)}
+    model = algorithm("MultiInputPolicy", env, seed=args.seed, demo_cache_dir=DEMO_CACHE, device="cpu", **settings)
     result: dict[str, Any] = {
         "env": args.env,
         "algo": args.algo,
@@ -357,7 +362,13 @@ def main() -> None:
         "every": args.every,
         "episodes": args.episodes,
         "eval_seed": eval_seed,
-        "settings": {"alpha": model.alpha, "k": model.k, "demo_batch_size": model.demo_batch_size, "n_demos": 100},
+        "settings": {
+            "alpha": model.alpha,
+            "k": model.k,
+            "demo_batch_size": model.demo_batch_size,
+            "n_demos": 100,
+            **settings,
+        },
         "phases": list(probe.names),
         "evaluations": [],
     }

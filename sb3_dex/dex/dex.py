@@ -262,8 +262,10 @@ class DEX(DemoLearningMixin, DDPGFamily):
             # with α = 0 no demo batch is drawn at all, so DEX reduces to TD3 + HER exactly (same random stream)
             return batch
         batch.alpha = self._current_alpha()
-        if self.expert.uses_support or self._trains_bc_online():
+        if self.expert.uses_support:
             batch.demo = self._sample_demos(n_batches, self.demo_batch_size, next_actions=True)
+        elif self._trains_bc_online():
+            batch.demo = self._bc_batches(n_batches, self.demo_batch_size)
         if not self._trains_bc_online():
             batch.expert, batch.expert_next = self._estimate(batch)
         return batch
@@ -328,13 +330,20 @@ class DEX(DemoLearningMixin, DDPGFamily):
         value = self.alpha(self._current_progress_remaining) if callable(self.alpha) else self.alpha
         return self._validated_alpha(value)
 
+    def _bc_batches(self, n_batches: int, batch_size: int) -> Any:
+        """The demo minibatches that the online BC estimator trains on, with normalised states (DEX-BC: the
+        HER-relabelled demo batches, as the kNN support sets are)."""
+        return self._sample_demos(n_batches, batch_size, next_actions=True)
+
+    def _bc_pretraining_batch(self) -> Any:
+        """One demo minibatch of the BC estimator's pretraining, with normalised states (DEX-BC: HER-relabelled)."""
+        return self._as_states(self.replay_buffer.sample_demos(self.demo_batch_size, env=self._vec_normalize_env))
+
     def _pretrain_bc(self) -> None:
         losses = []
         for _ in range(self.expert.pretrain_steps):
-            demo = self.replay_buffer.sample_demos(self.demo_batch_size, env=self._vec_normalize_env)
-            with th.no_grad():
-                states = self.policy.state(demo.observations)
-            losses.append(self.expert.train_step(states, demo.actions))
+            demo = self._bc_pretraining_batch()
+            losses.append(self.expert.train_step(demo.observations, demo.actions))
         if losses:
             self.logger.record("train/bc_pretrain_loss", losses[-1].item())
         self._bc_pretrained = True

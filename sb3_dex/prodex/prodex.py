@@ -12,7 +12,7 @@ from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import obs_as_tensor
 
-from sb3_dex.buffers import DemoHerReplayBuffer, DemoReplayBuffer
+from sb3_dex.buffers import DemoHerReplayBuffer, DemoReplayBuffer, take_rows
 from sb3_dex.common.ddpg_family import ActorTerm, Minibatch, UpdateLoop, preferred
 from sb3_dex.common.demo_learning import DemoSource
 from sb3_dex.common.off_policy import TargetClip
@@ -109,6 +109,8 @@ class ProDEX(DEX):
     default_n_critics: ClassVar[int] = 2
     #: RLPD's symmetric sampling of demo and agent transitions
     default_demo_ratio: ClassVar[float] = 0.5
+    #: BC steps before learning: the BC baseline reaches 0.55 on BiPegTransfer-v0 after 10k
+    default_bc_pretrain_steps: ClassVar[int] = 10_000
     policy: DEXPolicy
 
     def __init__(
@@ -136,7 +138,8 @@ class ProDEX(DEX):
         propose: bool = True,
         bootstrap_proposal: bool = True,
         q_filter: bool = True,
-        expert_estimator: str | ExpertEstimator = "knn",
+        bc_init: bool = True,
+        expert_estimator: str | ExpertEstimator = "bc",
         k: int = 5,
         knn_support: Literal["batch", "all"] = "batch",
         demo_batch_size: int = 128,
@@ -157,9 +160,14 @@ class ProDEX(DEX):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ):
-        for name, value in (("propose", propose), ("bootstrap_proposal", bootstrap_proposal), ("q_filter", q_filter)):
+        switches = {"propose": propose, "bootstrap_proposal": bootstrap_proposal, "q_filter": q_filter, "bc_init": bc_init}
+        for name, value in switches.items():
             if not isinstance(value, (bool, np.bool_)):
                 raise TypeError(f"{name} must be True or False, got {value!r}")
+        if bc_init and expert_estimator != "bc":
+            raise ValueError("bc_init starts the actor from the BC estimator: it needs expert_estimator='bc'")
+        if expert_estimator == "bc":
+            bc_kwargs = {"pretrain_steps": self.default_bc_pretrain_steps, **(bc_kwargs or {})}
         # the demo share is a setting of sb3-dex's demo buffers; another buffer class keeps its own sampling
         demo_buffer = isinstance(replay_buffer_class, type) and issubclass(
             replay_buffer_class, (DemoHerReplayBuffer, DemoReplayBuffer)
@@ -211,10 +219,23 @@ class ProDEX(DEX):
         self.propose = bool(propose)
         self.bootstrap_proposal = bool(bootstrap_proposal)
         self.q_filter = bool(q_filter)
-        self._acting_support: tuple[th.Tensor, th.Tensor] | None = None
+        self.bc_init = bool(bc_init)
+        self._demo_support: Any = None
         self._proposal_counts = np.zeros(2, dtype=np.int64)  # (steps that took the proposal, guided acting steps)
         if _init_setup_model:
             self._setup_model()
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        if self.bc_init:
+            shapes = [
+                {name: value.shape for name, value in net.state_dict().items()} for net in (self.actor.mu, self.expert.net)
+            ]
+            if shapes[0] != shapes[1]:
+                raise ValueError(
+                    "bc_init starts the actor as the BC network, so both need the same layers: give "
+                    "bc_kwargs=dict(net_arch=...) the actor's net_arch, or bc_init=False"
+                )
 
     # ---------------------------------------------------------------------------------------- the update
     def _uses_estimates(self) -> bool:
@@ -241,9 +262,28 @@ class ProDEX(DEX):
         return filtered_guidance
 
     def _prepare_train(self) -> tuple[float, float] | None:
-        # the normaliser moves with the data: the acting support is re-normalised for the next rollout
-        self._acting_support = None
+        # the normaliser moves with the data: the demo states are normalised anew for every train() call
+        self._demo_support = None
         return super()._prepare_train()
+
+    def _bc_batches(self, n_batches: int, batch_size: int) -> Any:
+        """BC learns the demos' own actions for their own goals (a relabelled goal would pair an action with a goal
+        that the expert was not heading for)."""
+        support = self._demo_transitions()
+        return take_rows(support, th.randint(len(support.actions), (n_batches * batch_size,), device=self.device))
+
+    def _bc_pretraining_batch(self) -> Any:
+        return self._bc_batches(1, self.demo_batch_size)
+
+    def _pretrain_bc(self) -> None:
+        super()._pretrain_bc()
+        if self.bc_init:
+            self._start_actor_from_bc()
+
+    def _start_actor_from_bc(self) -> None:
+        """The actor and its target start as the pretrained BC network."""
+        for actor in (self.actor, self.actor_target):
+            actor.mu.load_state_dict(self.expert.net.state_dict())
 
     def _record_train(self, log: TrainLog) -> None:
         super()._record_train(log)
@@ -273,13 +313,18 @@ class ProDEX(DEX):
         return self.policy.unscale_action(scaled_action), scaled_action
 
     def _proposal(self, states: th.Tensor) -> th.Tensor:
-        """``π̂ᵉ`` at the agent's states, against every demo transition."""
+        """``π̂ᵉ`` at the agent's states (a kNN estimate against every demo transition)."""
         if not self.expert.uses_support:
             return self.expert.estimate(states, None, None)
-        if self._acting_support is None:
-            demos = self._as_states(self.replay_buffer.demo_transitions(self._vec_normalize_env, next_actions=False))
-            self._acting_support = demos.observations, demos.actions
-        return self.expert.estimate(states, *self._acting_support)
+        support = self._demo_transitions()
+        return self.expert.estimate(states, support.observations, support.actions)
+
+    def _demo_transitions(self) -> Any:
+        """Every demo transition with its original goal, in the normalised state space of this train() call."""
+        if self._demo_support is None:
+            demos = self.replay_buffer.demo_transitions(self._vec_normalize_env, next_actions=False)
+            self._demo_support = self._as_states(demos)
+        return self._demo_support
 
     def learn(
         self: SelfProDEX,
@@ -300,4 +345,4 @@ class ProDEX(DEX):
         )
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_acting_support", "_proposal_counts"]
+        return [*super()._excluded_save_params(), "_demo_support", "_proposal_counts"]
