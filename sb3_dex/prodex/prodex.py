@@ -11,9 +11,10 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import obs_as_tensor
+from torch import nn
 
 from sb3_dex.buffers import DemoHerReplayBuffer, DemoReplayBuffer, take_rows
-from sb3_dex.common.ddpg_family import ActorTerm, Minibatch, UpdateLoop, preferred
+from sb3_dex.common.ddpg_family import ActorTerm, Minibatch, UpdateLoop, preferred, q_values
 from sb3_dex.common.demo_learning import DemoSource
 from sb3_dex.common.off_policy import TargetClip
 from sb3_dex.common.policies import DEXPolicy
@@ -77,6 +78,9 @@ class ProDEX(DEX):
     :param propose: act with the critic's choice between ``π(s)`` and ``π̂ᵉ(s)`` (plus the exploration noise)
     :param bootstrap_proposal: bootstrap the critic target from ``π̂ᵉ(s')`` where the target critic values it higher
     :param q_filter: apply the actor's guidance term only where the critic values ``π̂ᵉ(s)`` above ``π(s)``
+    :param scale_alpha: weigh the actor's guidance term by ``α·mean|Q(s, π(s))|`` instead of α (TD3+BC's scale)
+    :param bc_init: start the actor (and its target) as the BC estimator once it is pretrained (needs
+        ``expert_estimator="bc"``; the BC network takes the actor's hidden layers unless ``bc_kwargs`` name them)
     :param expert_estimator: ``"knn"`` (kNN-LWR, default), ``"bc"`` (DEX-BC) or an :class:`ExpertEstimator`
     :param k: neighbours of the kNN estimator (paper: 5)
     :param knn_support: kNN support set: ``"batch"``, a fresh demo minibatch per gradient step (paper and reference),
@@ -137,7 +141,8 @@ class ProDEX(DEX):
         guidance: Guidance = "both",
         propose: bool = True,
         bootstrap_proposal: bool = True,
-        q_filter: bool = True,
+        q_filter: bool = False,
+        scale_alpha: bool = True,
         bc_init: bool = True,
         expert_estimator: str | ExpertEstimator = "bc",
         k: int = 5,
@@ -160,7 +165,13 @@ class ProDEX(DEX):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ):
-        switches = {"propose": propose, "bootstrap_proposal": bootstrap_proposal, "q_filter": q_filter, "bc_init": bc_init}
+        switches = {
+            "propose": propose,
+            "bootstrap_proposal": bootstrap_proposal,
+            "q_filter": q_filter,
+            "scale_alpha": scale_alpha,
+            "bc_init": bc_init,
+        }
         for name, value in switches.items():
             if not isinstance(value, (bool, np.bool_)):
                 raise TypeError(f"{name} must be True or False, got {value!r}")
@@ -219,23 +230,24 @@ class ProDEX(DEX):
         self.propose = bool(propose)
         self.bootstrap_proposal = bool(bootstrap_proposal)
         self.q_filter = bool(q_filter)
+        self.scale_alpha = bool(scale_alpha)
         self.bc_init = bool(bc_init)
         self._demo_support: Any = None
         self._proposal_counts = np.zeros(2, dtype=np.int64)  # (steps that took the proposal, guided acting steps)
         if _init_setup_model:
             self._setup_model()
 
-    def _setup_model(self) -> None:
-        super()._setup_model()
-        if self.bc_init:
-            shapes = [
-                {name: value.shape for name, value in net.state_dict().items()} for net in (self.actor.mu, self.expert.net)
-            ]
-            if shapes[0] != shapes[1]:
-                raise ValueError(
-                    "bc_init starts the actor as the BC network, so both need the same layers: give "
-                    "bc_kwargs=dict(net_arch=...) the actor's net_arch, or bc_init=False"
-                )
+    def _setup_estimator(self) -> None:
+        if self.bc_init and "net_arch" not in self.bc_kwargs:
+            # the BC network gets the actor's hidden layers, so that the actor can start as it
+            hidden = [layer.out_features for layer in self.actor.mu if isinstance(layer, nn.Linear)][:-1]
+            self.bc_kwargs = {**self.bc_kwargs, "net_arch": hidden}
+        super()._setup_estimator()
+        if self.bc_init and _layers(self.actor.mu) != _layers(self.expert.net):
+            raise ValueError(
+                "bc_init starts the actor as the BC network, so both need the same layers: give bc_kwargs=dict(net_arch="
+                "...) the actor's net_arch (and the policy the BC network's ReLU activation), or bc_init=False"
+            )
 
     # ---------------------------------------------------------------------------------------- the update
     def _uses_estimates(self) -> bool:
@@ -246,20 +258,30 @@ class ProDEX(DEX):
         return batch.expert_next if self.bootstrap_proposal else None
 
     def _actor_term(self, batch: Minibatch, log: TrainLog) -> ActorTerm | None:
-        """Step 3: ``α·mean(𝟙[Q(s, π̂ᵉ(s)) > Q(s, π(s))]·d(π(s), π̂ᵉ(s)))``."""
-        if not (self.q_filter and self._guided()):
+        """Step 3: ``α·c·mean(w·d(π(s), π̂ᵉ(s)))`` with ``c = mean|Q(s, π(s))|`` (``scale_alpha``, else 1) and
+        ``w = 𝟙[Q(s, π̂ᵉ(s)) > Q(s, π(s))]`` (``q_filter``, else 1)."""
+        if not self._guided() or not (self.q_filter or self.scale_alpha):
             return super()._actor_term(batch, log)
         alpha, expert, states = batch.alpha, batch.expert, cast(th.Tensor, batch.replay.observations)
         assert alpha is not None and expert is not None  # set by _draw_minibatches (or the step, for online BC)
 
-        def filtered_guidance(actions_pi: th.Tensor) -> th.Tensor:
+        def guidance(actions_pi: th.Tensor) -> th.Tensor:
+            distances, weight = action_distance(actions_pi, expert), alpha
             with th.no_grad():
-                _, _, expert_better = preferred(self.critic, states, actions_pi.detach(), expert)
-            distance = (action_distance(actions_pi, expert) * expert_better.squeeze(-1)).mean()
-            log.add(guidance_distance=distance, q_filter_rate=expert_better.float().mean())
-            return alpha * distance
+                if self.q_filter:
+                    _, _, expert_better = preferred(self.critic, states, actions_pi.detach(), expert)
+                    log.add(q_filter_rate=expert_better.float().mean())
+                if self.scale_alpha:
+                    # TD3+BC's normalisation: the guidance keeps its weight against Q whatever the returns' scale
+                    weight = alpha * q_values(self.critic, states, actions_pi.detach(), first_only=True)[0].abs().mean()
+                    log.add(guidance_weight=weight)
+            if self.q_filter:
+                distances = distances * expert_better.squeeze(-1)
+            distance = distances.mean()
+            log.add(guidance_distance=distance)
+            return weight * distance
 
-        return filtered_guidance
+        return guidance
 
     def _prepare_train(self) -> tuple[float, float] | None:
         # the normaliser moves with the data: the demo states are normalised anew for every train() call
@@ -346,3 +368,8 @@ class ProDEX(DEX):
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_demo_support", "_proposal_counts"]
+
+
+def _layers(network: nn.Module) -> list[tuple[str, list[tuple[int, ...]]]]:
+    """The layer types and parameter shapes of a network, in order."""
+    return [(type(m).__name__, [tuple(p.shape) for p in m.parameters(recurse=False)]) for m in network.modules()][1:]
