@@ -25,14 +25,24 @@ ENV = "PointPickPlace-v0"
 AS_DEX = dict(
     propose=False,
     bootstrap_proposal=False,
-    q_filter=False,
+    scale_alpha=False,
+    bc_init=False,
+    expert_estimator="knn",
     policy_kwargs=dict(net_arch=[32, 32], n_critics=1),
     replay_buffer_kwargs=dict(demo_ratio=None),
 )
 
 
+#: the BC estimator as small as the actor (bc_init copies one into the other), and briefly pretrained
+SMALL_BC = dict(net_arch=[32, 32], pretrain_steps=50)
+
+
+#: ProDEX with the kNN estimate as its proposal: the estimates of a train() call are drawn with its minibatches
+KNN = dict(expert_estimator="knn", bc_init=False)
+
+
 def _prodex(**kwargs) -> ProDEX:
-    return small_dex(gym.make(ENV), algo=ProDEX, **{"n_demos": 3, **kwargs})
+    return small_dex(gym.make(ENV), algo=ProDEX, **{"n_demos": 3, "bc_kwargs": SMALL_BC, **kwargs})
 
 
 def _trained(**kwargs) -> ProDEX:
@@ -70,7 +80,7 @@ def test_symmetric_sampling_puts_half_of_each_batch_on_the_demos():
 
 
 def test_preferred_takes_the_higher_valued_action_per_row():
-    model = _trained()
+    model = _trained(**KNN)
     states = th.randn(64, model.policy.normalizer.state_dim)
     own, proposal = th.rand(64, 3) * 2 - 1, th.rand(64, 3) * 2 - 1
     actions, values, chosen = preferred(model.critic, states, own, proposal)
@@ -80,7 +90,7 @@ def test_preferred_takes_the_higher_valued_action_per_row():
 
 
 def test_the_target_bootstraps_from_the_proposal_where_the_target_critic_prefers_it():
-    model = _trained()
+    model = _trained(**KNN)
     batch = model._draw_minibatches(1, 32)
     data, log = batch.replay, TrainLog()
     proposal = model._target_proposal(batch)
@@ -102,7 +112,7 @@ def test_the_target_bootstraps_from_the_proposal_where_the_target_critic_prefers
 
 
 def test_the_guidance_counts_only_where_the_critic_prefers_the_estimate():
-    model = _trained()
+    model = _trained(**KNN, q_filter=True, scale_alpha=False)
     batch = model._draw_minibatches(1, 32)
     states, expert = batch.replay.observations, batch.expert
     actions_pi = model.actor.mu(states)
@@ -115,8 +125,27 @@ def test_the_guidance_counts_only_where_the_critic_prefers_the_estimate():
     assert 0 < expert_better.float().mean() < 1
 
 
+def test_the_guidance_weight_is_alpha_times_the_critics_scale():
+    model = _trained(**KNN)
+    batch = model._draw_minibatches(1, 32)
+    states, expert = batch.replay.observations, batch.expert
+    actions_pi = model.actor.mu(states).detach().requires_grad_()
+    log = TrainLog()
+    scaled = model._actor_term(batch, log)(actions_pi)
+    with th.no_grad():
+        scale = q_values(model.critic, states, actions_pi, first_only=True)[0].abs().mean()
+        distance = action_distance(actions_pi, expert).mean()
+    assert scale.item() > 0.1
+    assert scaled.item() == pytest.approx((batch.alpha * scale * distance).item(), rel=1e-5)
+    assert log.values["guidance_weight"][0].item() == pytest.approx(batch.alpha * scale.item(), rel=1e-5)
+    # the weight is a constant of the step: the gradient is the scaled distance's, none flows through Q
+    scaled.backward()
+    expected = batch.alpha * scale * 2 * (actions_pi - expert) / actions_pi.numel()
+    assert th.allclose(actions_pi.grad, expected, rtol=1e-4, atol=1e-8)
+
+
 def test_it_explores_around_the_action_the_critic_prefers():
-    model = _trained()
+    model = _trained(**KNN)
     with th.no_grad():
         states = model.policy.state({k: th.as_tensor(v) for k, v in model._last_obs.items()})
         own, proposal = model.actor.mu(states), model._proposal(states)
@@ -134,28 +163,57 @@ def test_it_explores_around_the_action_the_critic_prefers():
 
 def test_each_addition_changes_what_is_learnt():
     reference = _trained()
-    for switched_off in ("propose", "bootstrap_proposal", "q_filter"):
-        other = _trained(**{switched_off: False})
+    switched = [{"propose": False}, {"bootstrap_proposal": False}, {"scale_alpha": False}, {"bc_init": False}]
+    for change in [*switched, {"q_filter": True}]:
+        other = _trained(**change)
         pairs = zip(reference.policy.parameters(), other.policy.parameters(), strict=True)
-        assert any(not th.equal(a, b) for a, b in pairs), switched_off
+        assert any(not th.equal(a, b) for a, b in pairs), change
+
+
+def test_the_bc_proposal_learns_the_demos_with_their_own_goals():
+    model = _prodex()
+    model.learn(40)  # before learning starts: the BC estimator is not trained yet
+    demos = model._demo_transitions()
+    rows = model._bc_batches(2, 16)
+    assert rows.observations.shape == (32, demos.observations.shape[1])
+    matches = (rows.observations[:, None] == demos.observations[None]).all(-1)
+    assert matches.any(-1).all()
+    index = matches.float().argmax(-1)
+    assert th.equal(rows.actions, demos.actions[index])
+
+
+def test_the_actor_and_its_target_start_as_the_pretrained_bc_network():
+    model = _prodex()
+    model.learn(40)
+    before = [p.clone() for p in model.expert.net.parameters()]
+    model._pretrain_bc()
+    assert any(not th.equal(a, b) for a, b in zip(before, model.expert.net.parameters(), strict=True))
+    for actor in (model.actor.mu, model.actor_target.mu):
+        assert all(th.equal(a, b) for a, b in zip(actor.parameters(), model.expert.net.parameters(), strict=True))
+    states = model._demo_transitions().observations
+    assert th.equal(model.actor.mu(states), model.expert.estimate(states))
 
 
 def test_it_logs_how_often_the_proposals_win():
     model = _prodex()
     model.learn(300)
     values = model.logger.name_to_value
-    for key in ("rollout/proposal_rate", "train/target_proposal_rate", "train/q_filter_rate"):
+    for key in ("rollout/proposal_rate", "train/target_proposal_rate"):
         assert 0.0 <= values[key] <= 1.0, key
+    assert values["train/guidance_weight"] > 0
 
 
 def test_save_and_load_keep_its_settings_networks_and_buffer(tmp_path):
-    model = _trained(q_filter=False)
+    model = _trained(q_filter=True)
     model.save(tmp_path / "prodex.zip")
     model.save_replay_buffer(tmp_path / "buffer.pkl")
     loaded = ProDEX.load(tmp_path / "prodex.zip", env=gym.make(ENV))
     loaded.load_replay_buffer(tmp_path / "buffer.pkl")
-    assert (loaded.propose, loaded.bootstrap_proposal, loaded.q_filter) == (True, True, False)
+    switches = ("propose", "bootstrap_proposal", "q_filter", "scale_alpha", "bc_init")
+    assert all(getattr(loaded, name) for name in switches)
     assert loaded.replay_buffer.demo_ratio == 0.5 and len(loaded.critic.q_networks) == 2
+    pairs = zip(model.expert.parameters(), loaded.expert.parameters(), strict=True)
+    assert loaded._bc_pretrained and all(th.equal(a, b) for a, b in pairs)
     obs = model._last_obs
     assert np.array_equal(model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0])
     loaded.learn(100, reset_num_timesteps=False)
@@ -170,11 +228,12 @@ def test_it_is_registered_for_the_zoo_the_presets_and_the_benchmark():
     assert len(cells) == 30
 
 
-@pytest.mark.parametrize("vectorize", [False, True])
-def test_a_lockstep_group_of_one_is_the_run_alone(vectorize):
-    alone = _prodex(seed=2)
+@pytest.mark.parametrize(("vectorize", "estimator"), [(False, {}), (False, KNN), (True, KNN)])
+def test_a_lockstep_group_of_one_is_the_run_alone(vectorize, estimator):
+    """The BC estimator trains within each step, so its runs go run by run; with the kNN estimate they vectorise."""
+    alone = _prodex(seed=2, **estimator)
     alone.learn(300)
-    group = Lockstep.build(lambda index, seed: _prodex(seed=seed), [2], vectorize=vectorize)
+    group = Lockstep.build(lambda index, seed: _prodex(seed=seed, **estimator), [2], vectorize=vectorize)
     group.learn(300)
     pairs = zip(alone.policy.parameters(), group.models[0].policy.parameters(), strict=True)
     difference = max((a - b).abs().max().item() for a, b in pairs)
@@ -189,8 +248,10 @@ def test_a_lockstep_group_of_one_is_the_run_alone(vectorize):
         ({"replay_buffer_kwargs": {"demo_ratio": 1.5}}, ValueError),
         ({"replay_buffer_kwargs": {"demo_ratio": float("nan")}}, ValueError),
         ({"replay_buffer_kwargs": {"demo_ratio": 0.5, "demo_in_replay": False}}, ValueError),
+        ({"expert_estimator": "knn"}, ValueError),
+        ({"bc_kwargs": {"net_arch": [16]}}, ValueError),
     ],
 )
 def test_bad_settings_are_refused_with_a_clear_error(kwargs, error):
-    with pytest.raises(error, match=r"propose|q_filter|demo_ratio"):
+    with pytest.raises(error, match=r"propose|q_filter|demo_ratio|bc_init"):
         _prodex(**kwargs)

@@ -1,0 +1,85 @@
+"""Which task phases a saved model's policies reach: its actor, its expert estimate acting alone, and the action the
+critic prefers of the two (ProDEX's acting rule), on the benchmark's evaluation episodes.
+
+Reads a model saved by ``model.save`` (a benchmark checkpoint ``results/<sweep>/partial/<cell>/model.zip`` too) and,
+for the estimate, the replay buffer saved beside it (it holds the demonstrations). Each policy runs the same
+deterministic episodes (the benchmark's evaluation seeds for ``--seed``); the phases are those of
+``scripts/diagnose_demo_guidance.py``.
+
+Usage::
+
+    python scripts/probe_phases.py --algo prodex --env BiPegTransfer-v0 --seed 0 \\
+        --model results/prodex/partial/prodex__BiPegTransfer-v0__seed0__100000steps__100demos/model.zip
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from diagnose_demo_guidance import PROBES, run_episode, summarise
+
+import surgical_envs  # noqa: F401  (registers the task ids)
+from sb3_dex.baselines import ALGORITHMS
+from sb3_dex.common.ddpg_family import preferred
+
+Policy = Callable[[dict[str, np.ndarray], np.ndarray], np.ndarray]
+
+
+def policies(model: Any) -> dict[str, Policy]:
+    """The actor, the expert estimate and the critic's choice between them, as ``policy(obs, expert_action)``."""
+
+    def states(obs: dict[str, np.ndarray]) -> th.Tensor:
+        tensor, _ = model.policy.obs_to_tensor(obs)
+        return model.policy.state(tensor)
+
+    def estimate(state: th.Tensor) -> th.Tensor:
+        if model.expert.uses_support:
+            support = model._as_states(model.replay_buffer.demo_transitions(None, next_actions=False))
+            return model.expert.estimate(state, support.observations, support.actions)
+        return model.expert.estimate(state, None, None)
+
+    def act(choose: Callable[[th.Tensor], th.Tensor]) -> Policy:
+        def policy(obs: dict[str, np.ndarray], expert_action: np.ndarray) -> np.ndarray:
+            with th.no_grad():
+                return model.policy.unscale_action(choose(states(obs)).cpu().numpy())[0]
+
+        return policy
+
+    return {
+        "actor": act(model.actor.mu),
+        "estimate": act(estimate),
+        "critic's choice": act(lambda state: preferred(model.critic, state, model.actor.mu(state), estimate(state))[0]),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--algo", choices=["dex", "prodex"], required=True)
+    parser.add_argument("--env", choices=sorted(PROBES), required=True)
+    parser.add_argument("--model", type=Path, required=True, help="a saved model (.zip)")
+    parser.add_argument("--buffer", type=Path, help="its replay buffer (default: replay_buffer.pkl beside the model)")
+    parser.add_argument("--seed", type=int, default=0, help="the run's seed (picks the evaluation episodes)")
+    parser.add_argument("--episodes", type=int, default=10)
+    args = parser.parse_args()
+
+    th.set_num_threads(1)
+    env = gym.make(args.env)
+    model = ALGORITHMS[args.algo].load(args.model, env=env, device="cpu")
+    model.load_replay_buffer(args.buffer or args.model.with_name("replay_buffer.pkl"))
+    probe = PROBES[args.env]
+    seeds = [1_000_000 + 1000 * args.seed + i for i in range(args.episodes)]
+    print(f"{args.model} at {model.num_timesteps} env steps, {args.episodes} episodes")
+    for name, policy in policies(model).items():
+        summary = summarise([run_episode(env, seed, probe, policy, None) for seed in seeds], probe)
+        print(f"{name:>16}: success {summary['success']:.2f}, phases {json.dumps(summary['phase_reach'])}")
+
+
+if __name__ == "__main__":
+    main()
