@@ -28,30 +28,29 @@ SelfProDEX = TypeVar("SelfProDEX", bound="ProDEX")
 
 class ProDEX(DEX):
     """
-    ProDEX: DEX with the estimated expert action as a *proposal* that the critic accepts where it values it higher
-    (sb3-dex's own method; see ``docs/prodex.md`` for its results against DEX).
+    ProDEX: DEX guided by a behaviour-cloned expert estimate that the actor starts from, with a guidance weight that
+    follows the critic's scale, and the estimate also an action proposal (sb3-dex's own method; ``docs/prodex.md``
+    has its results against DEX and how it was chosen).
 
-    DEX pulls the agent towards ``π̂ᵉ(s)`` everywhere, with the same weight α, also where the estimate is wrong (far
-    from the demos, where the agent spends most of a hard task). ProDEX keeps DEX's update and lets the critic decide
-    where the estimate is worth following (the proposal idea of IBRL, Hu et al., 2023, with DEX's kNN estimate as
-    the proposal policy, so there is nothing extra to train):
+    DEX's kNN estimate over a relabelled demo batch is poor where the agent goes on the bimanual tasks, while a BC
+    network of the same demos is a good policy there. ProDEX keeps DEX's update and changes:
 
-    1. **acting**: explore around whichever of ``π(s)`` and ``π̂ᵉ(s)`` the critic values higher (``propose``);
-    2. **bootstrapping**: the critic target is ``r + γ·max(Q'(s', π'(s')), Q'(s', π̂ᵉ(s'))) - α·d(π'(s'), π̂ᵉ(s'))``
-       (``bootstrap_proposal``), so the value of what the demos do reaches the critic before the actor has learnt it;
-    3. **Q-filtered guidance**: the actor's guidance term ``α·d(π(s), π̂ᵉ(s))`` counts only on the rows where
-       ``Q(s, π̂ᵉ(s)) > Q(s, π(s))`` (``q_filter``), so the guidance fades where the agent already does better than
-       the estimate, instead of a fixed α everywhere;
-    4. **twin critics** (TD3's clipped double Q) for every value comparison and target, so that the maxima above do
-       not feed on the critic's overestimates; and
-    5. **symmetric sampling**: half of every replay batch is demo transitions (``demo_ratio=0.5`` of the replay
-       buffer), where DEX's share falls from 1 to 5 % as the agent's data grows.
+    1. **the estimate**: a BC network (``expert_estimator="bc"``) trained on the demos with their own goals, before
+       learning (``bc_kwargs["pretrain_steps"]``, 10k) and one step per gradient step (it follows the normaliser);
+    2. **the start**: the actor and its target start as the pretrained BC network (``bc_init``);
+    3. **the guidance weight**: ``α·mean|Q(s, π(s))|`` instead of α (``scale_alpha``, TD3+BC's normalisation), so the
+       pull towards the estimate keeps its weight against Q as the returns grow;
+    4. **proposals** (IBRL, Hu et al., 2023): explore around whichever of ``π(s)`` and ``π̂ᵉ(s)`` the critic values
+       higher (``propose``), and bootstrap the target ``r + γ·max(Q'(s', π'(s')), Q'(s', π̂ᵉ(s'))) - α·d(π'(s'),
+       π̂ᵉ(s'))`` (``bootstrap_proposal``);
+    5. **twin critics** (TD3's clipped double Q) for every value comparison and target, and **symmetric sampling**:
+       half of every replay batch is demo transitions (``demo_ratio=0.5``), where DEX's share falls from 1 to about
+       5 % as the agent's data grows.
 
-    With ``propose=False``, ``bootstrap_proposal=False``, ``q_filter=False``, one critic and the proportional demo
-    share it is DEX. Evaluation and ``predict()`` use the actor alone: the deployed policy needs no demos.
-
-    The acting proposal is estimated from every demo transition (their original goals); the target proposal and the
-    guidance use DEX's estimate over the per-step demo batch (``knn_support``).
+    ``q_filter=True`` applies the guidance only where the critic values ``π̂ᵉ(s)`` above ``π(s)`` (off by default:
+    early on the critic prefers the actor's own action almost everywhere). With every addition off, one critic, the
+    kNN estimate and the proportional demo share it is DEX. Evaluation and ``predict()`` use the actor alone: the
+    deployed policy needs no demos.
 
     :param policy: policy class or alias (``"MultiInputPolicy"`` for goal envs, ``"MlpPolicy"``)
     :param env: the environment (gymnasium id, env or VecEnv)
