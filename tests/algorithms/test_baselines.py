@@ -69,6 +69,9 @@ def small(name: str, env, **overrides):
     kwargs = {key: value for key, value in FAST.items() if key in accepted}
     if name != "vinn":
         kwargs["policy_kwargs"] = dict(net_arch=[32, 32])
+    if name == "prodex":
+        # its actor starts as its BC network, which takes the actor's layers
+        kwargs["bc_kwargs"] = dict(pretrain_steps=10)
     return make_model(name, env, seed=0, **{**kwargs, **overrides})
 
 
@@ -161,6 +164,7 @@ def test_registry_and_presets():
         "dex_ac",
         "dex_ra",
         "dex_bc",
+        "prodex",
         "ddpg_norm",
         "td3_norm",
         "sac_norm",
