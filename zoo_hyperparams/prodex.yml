@@ -1,8 +1,9 @@
 # ProDEX (sb3-dex's own method, docs/prodex.md) on the ten surgical tasks: DEX's settings (100k steps, 100
-# demonstrations from each task's scripted expert, alpha 5, k 5, HER "future" with 4 relabelled goals, a 1e5-transition
-# buffer) plus its additions, written out: exploration around the critic's choice between the actor's action and the
-# kNN expert estimate (propose), the same choice in the critic target (bootstrap_proposal), Q-filtered guidance
-# (q_filter), twin critics (the class's default) and half of every replay batch from the demos (demo_ratio=0.5).
+# demonstrations from each task's scripted expert, alpha 5, HER "future" with 4 relabelled goals, a 1e5-transition
+# buffer) plus its additions, written out: a BC network as the expert estimate (expert_estimator), from which the
+# actor starts (bc_init); exploration around the critic's choice between the actor's action and the estimate
+# (propose), the same choice in the critic target (bootstrap_proposal), Q-filtered guidance (q_filter), twin critics
+# (the class's default) and half of every replay batch from the demos (demo_ratio=0.5).
 #
 #   python -m rl_zoo3.train --algo prodex --env BiPegTransfer-v0            (this file is the default for --algo prodex)
 
@@ -15,6 +16,8 @@ ECMReach-v0: &goal-task
   propose: true
   bootstrap_proposal: true
   q_filter: true
+  expert_estimator: bc
+  bc_init: true
   buffer_size: 100000
   replay_buffer_class: DemoHerReplayBuffer
   replay_buffer_kwargs: "dict(n_sampled_goal=4, goal_selection_strategy='future', demo_ratio=0.5)"
@@ -54,5 +57,7 @@ ActiveTrack-v0:
   propose: true
   bootstrap_proposal: true
   q_filter: true
+  expert_estimator: bc
+  bc_init: true
   buffer_size: 100000
   replay_buffer_class: DemoReplayBuffer
