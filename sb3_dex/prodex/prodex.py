@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from typing import Any, ClassVar, Literal, TypeVar, cast
 
 import numpy as np
@@ -24,6 +25,7 @@ from sb3_dex.dex.dex import Guidance
 from sb3_dex.estimators import ExpertEstimator, action_distance
 
 SelfProDEX = TypeVar("SelfProDEX", bound="ProDEX")
+logger = logging.getLogger("sb3_dex")
 
 
 class ProDEX(DEX):
@@ -297,6 +299,11 @@ class ProDEX(DEX):
         return self._bc_batches(1, self.demo_batch_size)
 
     def _pretrain_bc(self) -> None:
+        logger.info(
+            "%s: pretraining its BC estimator for %d steps on the demonstrations before the first update",
+            type(self).__name__,
+            self.expert.pretrain_steps,
+        )
         super()._pretrain_bc()
         if self.bc_init:
             self._start_actor_from_bc()
