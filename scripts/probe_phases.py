@@ -39,9 +39,11 @@ def policies(model: Any) -> dict[str, Policy]:
         tensor, _ = model.policy.obs_to_tensor(obs)
         return model.policy.state(tensor)
 
+    # a loaded model's normaliser stays as it is: the demo states are normalised once, not at every step
+    support = model._as_states(model.replay_buffer.demo_transitions(None, next_actions=False))
+
     def estimate(state: th.Tensor) -> th.Tensor:
         if model.expert.uses_support:
-            support = model._as_states(model.replay_buffer.demo_transitions(None, next_actions=False))
             return model.expert.estimate(state, support.observations, support.actions)
         return model.expert.estimate(state, None, None)
 

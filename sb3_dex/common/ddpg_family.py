@@ -271,6 +271,10 @@ class DDPGFamily(NormalizedOffPolicyMixin, TD3):
             self.policy.set_training_mode(False)
         with th.no_grad():
             scaled_action = self.actor(obs_as_tensor(self._last_obs, self.device)).cpu().numpy()  # type: ignore[arg-type]
+        return self._with_noise(scaled_action, action_noise)
+
+    def _with_noise(self, scaled_action: np.ndarray, action_noise: ActionNoise | None) -> tuple[np.ndarray, np.ndarray]:
+        """The exploration action around ``scaled_action`` (in [-1, 1]): noise added and clipped, and unscaled."""
         if action_noise is not None:
             scaled_action = np.clip(scaled_action + action_noise(), -1, 1)
         return self.policy.unscale_action(scaled_action), scaled_action

@@ -337,7 +337,10 @@ class DEX(DemoLearningMixin, DDPGFamily):
 
     def _bc_pretraining_batch(self) -> Any:
         """One demo minibatch of the BC estimator's pretraining, with normalised states (DEX-BC: HER-relabelled)."""
-        return self._as_states(self.replay_buffer.sample_demos(self.demo_batch_size, env=self._vec_normalize_env))
+        demo = self.replay_buffer.sample_demos(self.demo_batch_size, env=self._vec_normalize_env)
+        # only the states: BC reads no next states, so normalising them would be wasted in every pretraining step
+        with th.no_grad():
+            return demo._replace(observations=self.policy.state(demo.observations))
 
     def _pretrain_bc(self) -> None:
         losses = []

@@ -335,10 +335,7 @@ class ProDEX(DEX):
             proposal = self._proposal(states)
             actions, _, chosen = preferred(self.critic, states, own, proposal)
         self._proposal_counts += (int(chosen.sum()), len(chosen))
-        scaled_action = actions.cpu().numpy()
-        if action_noise is not None:
-            scaled_action = np.clip(scaled_action + action_noise(), -1, 1)
-        return self.policy.unscale_action(scaled_action), scaled_action
+        return self._with_noise(actions.cpu().numpy(), action_noise)
 
     def _proposal(self, states: th.Tensor) -> th.Tensor:
         """``π̂ᵉ`` at the agent's states (a kNN estimate against every demo transition)."""
