@@ -39,7 +39,9 @@ class ProDEX(DEX):
 
     1. **the estimate**: a BC network (``expert_estimator="bc"``) trained on the demos with their own goals, before
        learning (``bc_kwargs["pretrain_steps"]``, 10k) and one step per gradient step (it follows the normaliser);
-    2. **the start**: the actor and its target start as the pretrained BC network (``bc_init``);
+    2. **the start**: the actor and its target start as the pretrained BC network (``bc_init``), and stay it for the
+       first ``actor_warmup`` env steps, while only the critic learns: the actor follows the critic's gradient only once
+       the critic has learnt the values of the demonstrations' policy, not those of its random start;
     3. **the guidance weight**: ``α·mean|Q(s, π(s))|`` instead of α (``scale_alpha``, TD3+BC's normalisation), so the
        pull towards the estimate keeps its weight against Q as the returns grow;
     4. **proposals** (IBRL, Hu et al., 2023): explore around whichever of ``π(s)`` and ``π̂ᵉ(s)`` the critic values
@@ -82,6 +84,8 @@ class ProDEX(DEX):
     :param scale_alpha: weigh the actor's guidance term by ``α·mean|Q(s, π(s))|`` instead of α (TD3+BC's scale)
     :param bc_init: start the actor (and its target) as the BC estimator once it is pretrained (needs
         ``expert_estimator="bc"``; the BC network takes the actor's hidden layers unless ``bc_kwargs`` name them)
+    :param actor_warmup: env steps (counted from the start of training) during which the actor is not trained but
+        copied from the BC estimator at every ``train()`` call, so that only the critic learns (needs ``bc_init``)
     :param expert_estimator: ``"knn"`` (kNN-LWR, default), ``"bc"`` (DEX-BC) or an :class:`ExpertEstimator`
     :param k: neighbours of the kNN estimator (paper: 5)
     :param knn_support: kNN support set: ``"batch"``, a fresh demo minibatch per gradient step (paper and reference),
@@ -145,6 +149,7 @@ class ProDEX(DEX):
         q_filter: bool = False,
         scale_alpha: bool = True,
         bc_init: bool = True,
+        actor_warmup: int = 0,
         expert_estimator: str | ExpertEstimator = "bc",
         k: int = 5,
         knn_support: Literal["batch", "all"] = "batch",
@@ -178,6 +183,13 @@ class ProDEX(DEX):
                 raise TypeError(f"{name} must be True or False, got {value!r}")
         if bc_init and expert_estimator != "bc":
             raise ValueError("bc_init starts the actor from the BC estimator: it needs expert_estimator='bc'")
+        if isinstance(actor_warmup, (bool, np.bool_)) or not isinstance(actor_warmup, (int, np.integer)):
+            raise TypeError(f"actor_warmup must be a number of env steps (an int), got {actor_warmup!r}")
+        if actor_warmup < 0 or (actor_warmup and not bc_init):
+            raise ValueError(
+                f"actor_warmup must be >= 0 and needs bc_init (the actor is the BC estimator meanwhile), got "
+                f"actor_warmup={actor_warmup}, bc_init={bc_init}"
+            )
         if expert_estimator == "bc":
             bc_kwargs = {"pretrain_steps": self.default_bc_pretrain_steps, **(bc_kwargs or {})}
         # the demo share is a setting of sb3-dex's demo buffers; another buffer class keeps its own sampling
@@ -233,6 +245,7 @@ class ProDEX(DEX):
         self.q_filter = bool(q_filter)
         self.scale_alpha = bool(scale_alpha)
         self.bc_init = bool(bc_init)
+        self.actor_warmup = int(actor_warmup)
         self._demo_support: Any = None
         self._proposal_counts = np.zeros(2, dtype=np.int64)  # (steps that took the proposal, guided acting steps)
         if _init_setup_model:
@@ -284,10 +297,25 @@ class ProDEX(DEX):
 
         return guidance
 
+    def _actor_step(self, data: Any, term: ActorTerm | None = None) -> th.Tensor:
+        if not self._warming_up():
+            return super()._actor_step(data, term)
+        with th.no_grad():
+            return self._guided_actor_loss(data, term)
+
+    def _plain_step(self) -> bool:
+        return super()._plain_step() and not self.actor_warmup
+
+    def _warming_up(self) -> bool:
+        return self.num_timesteps < self.actor_warmup
+
     def _prepare_train(self) -> tuple[float, float] | None:
         # the normaliser moves with the data: the demo states are normalised anew for every train() call
         self._demo_support = None
-        return super()._prepare_train()
+        target_clip = super()._prepare_train()
+        if self._warming_up():
+            self._start_actor_from_bc()
+        return target_clip
 
     def _bc_batches(self, n_batches: int, batch_size: int) -> Any:
         """BC learns the demos' own actions for their own goals (a relabelled goal would pair an action with a goal

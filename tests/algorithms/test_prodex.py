@@ -164,7 +164,7 @@ def test_it_explores_around_the_action_the_critic_prefers():
 def test_each_addition_changes_what_is_learnt():
     reference = _trained()
     switched = [{"propose": False}, {"bootstrap_proposal": False}, {"scale_alpha": False}, {"bc_init": False}]
-    for change in [*switched, {"q_filter": True}]:
+    for change in [*switched, {"q_filter": True}, {"actor_warmup": 150}]:
         other = _trained(**change)
         pairs = zip(reference.policy.parameters(), other.policy.parameters(), strict=True)
         assert any(not th.equal(a, b) for a, b in pairs), change
@@ -194,6 +194,19 @@ def test_the_actor_and_its_target_start_as_the_pretrained_bc_network():
     assert th.equal(model.actor.mu(states), model.expert.estimate(states))
 
 
+def test_during_the_warmup_the_actor_is_the_bc_estimator_and_only_the_critic_learns():
+    frozen_bc = {**SMALL_BC, "online": False}  # a BC estimate that stops at its pretraining: exact comparisons
+    warming = _prodex(actor_warmup=10_000, bc_kwargs=frozen_bc)
+    warming.learn(300)
+    for actor in (warming.actor.mu, warming.actor_target.mu):
+        assert all(th.equal(a, b) for a, b in zip(actor.parameters(), warming.expert.net.parameters(), strict=True))
+    assert warming.logger.name_to_value["train/critic_loss"] > 0
+    after = _prodex(actor_warmup=150, bc_kwargs=frozen_bc)
+    after.learn(300)
+    pairs = zip(after.actor.mu.parameters(), after.expert.net.parameters(), strict=True)
+    assert any(not th.equal(a, b) for a, b in pairs)
+
+
 def test_it_logs_how_often_the_proposals_win():
     model = _prodex()
     model.learn(300)
@@ -204,13 +217,13 @@ def test_it_logs_how_often_the_proposals_win():
 
 
 def test_save_and_load_keep_its_settings_networks_and_buffer(tmp_path):
-    model = _trained(q_filter=True)
+    model = _trained(q_filter=True, actor_warmup=100)
     model.save(tmp_path / "prodex.zip")
     model.save_replay_buffer(tmp_path / "buffer.pkl")
     loaded = ProDEX.load(tmp_path / "prodex.zip", env=gym.make(ENV))
     loaded.load_replay_buffer(tmp_path / "buffer.pkl")
     switches = ("propose", "bootstrap_proposal", "q_filter", "scale_alpha", "bc_init")
-    assert all(getattr(loaded, name) for name in switches)
+    assert all(getattr(loaded, name) for name in switches) and loaded.actor_warmup == 100
     assert loaded.replay_buffer.demo_ratio == 0.5 and len(loaded.critic.q_networks) == 2
     pairs = zip(model.expert.parameters(), loaded.expert.parameters(), strict=True)
     assert loaded._bc_pretrained and all(th.equal(a, b) for a, b in pairs)
@@ -250,8 +263,11 @@ def test_a_lockstep_group_of_one_is_the_run_alone(vectorize, estimator):
         ({"replay_buffer_kwargs": {"demo_ratio": 0.5, "demo_in_replay": False}}, ValueError),
         ({"expert_estimator": "knn"}, ValueError),
         ({"bc_kwargs": {"net_arch": [16]}}, ValueError),
+        ({"actor_warmup": -1}, ValueError),
+        ({"actor_warmup": 100, **KNN}, ValueError),
+        ({"actor_warmup": 1.5}, TypeError),
     ],
 )
 def test_bad_settings_are_refused_with_a_clear_error(kwargs, error):
-    with pytest.raises(error, match=r"propose|q_filter|demo_ratio|bc_init"):
+    with pytest.raises(error, match=r"propose|q_filter|demo_ratio|bc_init|actor_warmup"):
         _prodex(**kwargs)
