@@ -92,7 +92,6 @@ def _check_usage(args: argparse.Namespace) -> None:
         check_writable(args.output)
 
 
-
 def _check_env_kwargs(env_id: str, env_kwargs: dict) -> None:
     """Make the env once with ``env_kwargs``: an argument it does not take fails here, not after the first episode."""
     if not env_kwargs:
