@@ -74,11 +74,12 @@ PAPER_DEX = {
 
 
 def load_records(folders: Iterable[Path]) -> list[dict[str, Any]]:
-    """Every complete result record under ``folders`` (recursively; claims, failures and checkpoints are skipped)."""
+    """Every complete result record under ``folders`` (recursively; claims, failures, checkpoints, demo caches and
+    ``superseded/`` folders, the records of a method's earlier defaults kept for its history, are skipped)."""
     records = []
     for folder in folders:
         for path in sorted(Path(folder).rglob("*.json")):
-            if {"claims", "failures", "partial", "demos"} & set(path.relative_to(folder).parts[:-1]):
+            if {"claims", "failures", "partial", "demos", "superseded"} & set(path.relative_to(folder).parts[:-1]):
                 continue
             record = load_result(path)
             if record is not None:

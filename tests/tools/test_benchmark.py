@@ -294,6 +294,12 @@ def test_report_matches_the_result_files(tmp_path):
     assert "last step of 20 deterministic evaluation episodes" in path.read_text()
 
 
+def test_records_of_superseded_defaults_stay_out_of_the_report(tmp_path):
+    _fake_records(tmp_path / "prodex", {"prodex": {"NeedleReach-v0": [1.0]}})
+    _fake_records(tmp_path / "prodex" / "superseded", {"prodex": {"NeedleReach-v0": [0.0, 0.5]}})
+    assert [r["score"] for r in load_records([tmp_path])] == [1.0]
+
+
 def test_report_states_the_evaluation_episodes_of_the_runs(tmp_path):
     _fake_records(tmp_path, {"dex": {"NeedleReach-v0": [1.0]}}, eval_episodes=5)
     path = write_report([tmp_path], tmp_path / "results", "python -m sb3_dex.benchmark report", reps=100)
