@@ -342,6 +342,12 @@ class ProDEX(DEX):
         super()._pretrain_bc()
         if self.bc_init:
             self._start_actor_from_bc()
+        if self._warming_up():
+            logger.info(
+                "%s: its actor is the BC estimator until env step %d; until then only the critic learns (actor_warmup)",
+                type(self).__name__,
+                self.actor_warmup,
+            )
 
     def _start_actor_from_bc(self) -> None:
         """The actor and its target start as the pretrained BC network."""

@@ -4,6 +4,7 @@ loads, registers and runs in a lockstep group like the other methods."""
 from __future__ import annotations
 
 import inspect
+import logging
 from pathlib import Path
 
 import gymnasium as gym
@@ -229,6 +230,13 @@ def test_during_the_warmup_the_actor_is_the_bc_estimator_and_only_the_critic_lea
     after.learn(300)
     pairs = zip(after.actor.mu.parameters(), after.expert.net.parameters(), strict=True)
     assert any(not th.equal(a, b) for a, b in pairs)
+
+
+def test_it_says_when_it_pretrains_bc_and_how_long_the_actor_stays_it(caplog):
+    with caplog.at_level(logging.INFO, logger="sb3_dex"):
+        _prodex(actor_warmup=250).learn(100)
+    assert "pretraining its BC estimator for 50 steps" in caplog.text
+    assert "its actor is the BC estimator until env step 250" in caplog.text
 
 
 def test_it_logs_how_often_the_proposals_win():
