@@ -1,8 +1,8 @@
 # ProDEX (sb3-dex's own method, docs/prodex.md) on the ten surgical tasks: DEX's settings (100k steps, 100
 # demonstrations from each task's scripted expert, HER "future" with 4 relabelled goals, a 1e5-transition buffer)
 # plus its additions, written out: a BC network as the expert estimate (expert_estimator), from which the actor
-# starts (bc_init) and which it stays for the first 20k env steps while only the critic learns (actor_warmup); a
-# guidance weight alpha times the critic's scale (alpha 50, scale_alpha), without a Q-filter (q_filter);
+# starts (bc_init), trained from its first update (actor_warmup 0); a guidance weight alpha times the critic's scale
+# (alpha 5, scale_alpha), without a Q-filter (q_filter);
 # exploration around the critic's choice between the actor's action and the estimate (propose), the same choice in
 # the critic target (bootstrap_proposal), twin critics (the class's default) and half of every replay batch from the
 # demos (demo_ratio=0.5).
@@ -13,7 +13,7 @@ ECMReach-v0: &goal-task
   n_timesteps: !!float 1e5
   policy: MultiInputPolicy
   n_demos: 100
-  alpha: 50.0
+  alpha: 5.0
   k: 5
   propose: true
   bootstrap_proposal: true
@@ -21,7 +21,7 @@ ECMReach-v0: &goal-task
   scale_alpha: true
   expert_estimator: bc
   bc_init: true
-  actor_warmup: 20000
+  actor_warmup: 0
   buffer_size: 100000
   replay_buffer_class: DemoHerReplayBuffer
   replay_buffer_kwargs: "dict(n_sampled_goal=4, goal_selection_strategy='future', demo_ratio=0.5)"
@@ -56,7 +56,7 @@ ActiveTrack-v0:
   n_timesteps: !!float 1e5
   policy: MlpPolicy
   n_demos: 100
-  alpha: 50.0
+  alpha: 5.0
   k: 5
   propose: true
   bootstrap_proposal: true
@@ -64,6 +64,6 @@ ActiveTrack-v0:
   scale_alpha: true
   expert_estimator: bc
   bc_init: true
-  actor_warmup: 20000
+  actor_warmup: 0
   buffer_size: 100000
   replay_buffer_class: DemoReplayBuffer

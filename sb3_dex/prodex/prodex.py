@@ -39,9 +39,8 @@ class ProDEX(DEX):
 
     1. **the estimate**: a BC network (``expert_estimator="bc"``) trained on the demos with their own goals, before
        learning (``bc_kwargs["pretrain_steps"]``, 10k) and one step per gradient step (it follows the normaliser);
-    2. **the start**: the actor and its target start as the pretrained BC network (``bc_init``), and stay it for the
-       first ``actor_warmup`` env steps, while only the critic learns: the actor follows the critic's gradient only once
-       the critic has learnt the values of the demonstrations' policy, not those of its random start;
+    2. **the start**: the actor and its target start as the pretrained BC network (``bc_init``); with
+       ``actor_warmup`` they stay it for the first env steps, while only the critic learns;
     3. **the guidance weight**: ``α·mean|Q(s, π(s))|`` instead of α (``scale_alpha``, TD3+BC's normalisation), so the
        pull towards the estimate keeps its weight against Q as the returns grow;
     4. **proposals** (IBRL, Hu et al., 2023): explore around whichever of ``π(s)`` and ``π̂ᵉ(s)`` the critic values
@@ -76,9 +75,7 @@ class ProDEX(DEX):
     :param policy_delay: update the actor every ``policy_delay`` critic updates (DDPG/DEX: 1)
     :param target_policy_noise: std of the target-policy smoothing noise (DDPG/DEX: 0)
     :param target_noise_clip: clip of the target-policy smoothing noise
-    :param alpha: guidance weight α (DEX's paper: 5; here 50, since with ``scale_alpha`` the weight is ``α·mean|Q|``
-        and the actor must stay near the BC estimate, see ``docs/prodex.md``), a float or a schedule of the remaining
-        progress (1 → 0)
+    :param alpha: guidance weight α (paper: 5), a float or a schedule of the remaining progress (1 → 0)
     :param guidance: where the guidance term applies: ``"both"`` (DEX), ``"actor"`` (DEX-RA) or ``"none"`` (DEX-AC)
     :param propose: act with the critic's choice between ``π(s)`` and ``π̂ᵉ(s)`` (plus the exploration noise)
     :param bootstrap_proposal: bootstrap the critic target from ``π̂ᵉ(s')`` where the target critic values it higher
@@ -87,8 +84,7 @@ class ProDEX(DEX):
     :param bc_init: start the actor (and its target) as the BC estimator once it is pretrained (needs
         ``expert_estimator="bc"``; the BC network takes the actor's hidden layers unless ``bc_kwargs`` name them)
     :param actor_warmup: env steps (counted from the start of training) during which the actor is not trained but
-        copied from the BC estimator at every ``train()`` call, so that only the critic learns (needs ``bc_init``);
-        ``None``: 20k with ``bc_init``, else 0
+        copied from the BC estimator at every ``train()`` call, so that only the critic learns (needs ``bc_init``)
     :param expert_estimator: ``"knn"`` (kNN-LWR, default), ``"bc"`` (DEX-BC) or an :class:`ExpertEstimator`
     :param k: neighbours of the kNN estimator (paper: 5)
     :param knn_support: kNN support set: ``"batch"``, a fresh demo minibatch per gradient step (paper and reference),
@@ -123,8 +119,6 @@ class ProDEX(DEX):
     default_demo_ratio: ClassVar[float] = 0.5
     #: BC steps before learning: the BC baseline reaches 0.55 on BiPegTransfer-v0 after 10k
     default_bc_pretrain_steps: ClassVar[int] = 10_000
-    #: env steps of the actor's warm-up (with ``bc_init``): the first 20k of BiPegTransfer-v0's 100k
-    default_actor_warmup: ClassVar[int] = 20_000
     policy: DEXPolicy
 
     def __init__(
@@ -147,14 +141,14 @@ class ProDEX(DEX):
         policy_delay: int = 1,
         target_policy_noise: float = 0.0,
         target_noise_clip: float = 0.0,
-        alpha: float | Schedule = 50.0,
+        alpha: float | Schedule = 5.0,
         guidance: Guidance = "both",
         propose: bool = True,
         bootstrap_proposal: bool = True,
         q_filter: bool = False,
         scale_alpha: bool = True,
         bc_init: bool = True,
-        actor_warmup: int | None = None,
+        actor_warmup: int = 0,
         expert_estimator: str | ExpertEstimator = "bc",
         k: int = 5,
         knn_support: Literal["batch", "all"] = "batch",
@@ -188,8 +182,6 @@ class ProDEX(DEX):
                 raise TypeError(f"{name} must be True or False, got {value!r}")
         if bc_init and expert_estimator != "bc":
             raise ValueError("bc_init starts the actor from the BC estimator: it needs expert_estimator='bc'")
-        if actor_warmup is None:
-            actor_warmup = self.default_actor_warmup if bc_init else 0
         if isinstance(actor_warmup, (bool, np.bool_)) or not isinstance(actor_warmup, (int, np.integer)):
             raise TypeError(f"actor_warmup must be a number of env steps (an int), got {actor_warmup!r}")
         if actor_warmup < 0 or (actor_warmup and not bc_init):

@@ -28,7 +28,6 @@ from sb3_dex.zoo.registry import registered_algorithms
 ENV = "PointPickPlace-v0"
 #: ProDEX with every addition switched off, one critic and the reference's demo share: DEX's settings
 AS_DEX = dict(
-    alpha=5.0,
     propose=False,
     bootstrap_proposal=False,
     scale_alpha=False,
@@ -48,9 +47,7 @@ KNN = dict(expert_estimator="knn", bc_init=False)
 
 
 def _prodex(**kwargs) -> ProDEX:
-    # a warm-up shorter than the runs below, so that they train the actor too
-    warmup = {"actor_warmup": 100} if kwargs.get("bc_init", True) else {}
-    return small_dex(gym.make(ENV), algo=ProDEX, **{"n_demos": 3, "bc_kwargs": SMALL_BC, **warmup, **kwargs})
+    return small_dex(gym.make(ENV), algo=ProDEX, **{"n_demos": 3, "bc_kwargs": SMALL_BC, **kwargs})
 
 
 def _trained(**kwargs) -> ProDEX:
@@ -77,16 +74,9 @@ def test_its_defaults_are_twin_critics_and_symmetric_sampling():
     assert model.replay_buffer._demo_share() == 0.5
 
 
-def test_its_defaults_are_a_strong_guidance_and_an_actor_warmup_with_bc_init_only():
-    model = ProDEX("MultiInputPolicy", gym.make(ENV), n_demos=3, _init_setup_model=False)
-    assert (model.alpha, model.actor_warmup) == (50.0, 20_000)
-    assert ProDEX("MultiInputPolicy", gym.make(ENV), n_demos=3, _init_setup_model=False, **KNN).actor_warmup == 0
-
-
 def test_the_zoo_file_gives_the_class_defaults_of_its_additions():
     zoo = yaml.safe_load(Path(__file__).resolve().parents[2].joinpath("zoo_hyperparams", "prodex.yml").read_text())
     defaults = {name: p.default for name, p in inspect.signature(ProDEX).parameters.items()}
-    defaults["actor_warmup"] = ProDEX.default_actor_warmup
     for task, settings in zoo.items():
         named = set(settings) & set(defaults) - {"policy", "n_demos", "buffer_size", "replay_buffer_class"}
         named -= {"replay_buffer_kwargs"}  # the zoo's string form of the buffer's settings
