@@ -8,6 +8,7 @@ hold the normaliser through :class:`~sb3_dex.normalization.NormalizedInputMixin`
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import torch as th
@@ -15,7 +16,7 @@ from gymnasium import spaces
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.type_aliases import Schedule
 from stable_baselines3.sac.policies import SACPolicy
-from stable_baselines3.td3.policies import TD3Policy
+from stable_baselines3.td3.policies import Actor, TD3Policy
 from torch import nn
 
 from sb3_dex.normalization import NormalizedInputMixin, StateExtractor, check_extractor
@@ -42,6 +43,8 @@ class DEXPolicy(NormalizedInputMixin, TD3Policy):
     :param optimizer_kwargs: optimizer keyword arguments
     :param n_critics: number of critics (DEX/DDPG: 1)
     :param share_features_extractor: share the (parameter-free) extractor between actor and critic
+    :param residual_bound: 0: the actor is one network; above 0: a :class:`BoundedCorrection` of at most this much per
+        action dimension added to a base network that the algorithm sets (ProDEX's ``residual``)
     """
 
     def __init__(
@@ -63,9 +66,11 @@ class DEXPolicy(NormalizedInputMixin, TD3Policy):
         optimizer_kwargs: dict[str, Any] | None = None,
         n_critics: int = 1,
         share_features_extractor: bool = False,
+        residual_bound: float = 0.0,
     ):
         check_extractor(features_extractor_class)
         self._init_normalizer(observation_space, input_keys, normalize_observations, raw_clip, norm_clip, norm_eps)
+        self.residual_bound = residual_bound
         super().__init__(
             observation_space,
             action_space,
@@ -80,6 +85,40 @@ class DEXPolicy(NormalizedInputMixin, TD3Policy):
             n_critics=n_critics,
             share_features_extractor=share_features_extractor,
         )
+
+    def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> Actor:
+        actor = super().make_actor(features_extractor)
+        if self.residual_bound:
+            # SB3 types mu as a Sequential; its actor only calls it on the states
+            actor.mu = BoundedCorrection(actor.mu, self.residual_bound)  # type: ignore[assignment]
+        return actor
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        return {**super()._get_constructor_parameters(), "residual_bound": self.residual_bound}
+
+
+class BoundedCorrection(nn.Module):
+    """``clip(base(s) + bound·c(s), -1, 1)``: a base policy plus a learnt correction ``c`` in [-1, 1] (residual policy
+    learning, Silver et al., 2018), so the actor never strays further than ``bound`` from its base.
+
+    The base is not trained through this module (its owner sets its weights); the correction's last layer starts at
+    zero, so the module starts as its base.
+
+    :param base: the base network, ending in tanh; the correction is a copy of its layers
+    :param bound: the largest correction per action dimension
+    """
+
+    def __init__(self, base: nn.Sequential, bound: float):
+        super().__init__()
+        self.bound = bound
+        self.correction = copy.deepcopy(base)
+        last = [layer for layer in self.correction if isinstance(layer, nn.Linear)][-1]
+        nn.init.zeros_(last.weight)
+        nn.init.zeros_(last.bias)
+        self.base = base.requires_grad_(False)
+
+    def forward(self, states: th.Tensor) -> th.Tensor:
+        return (self.base(states) + self.bound * self.correction(states)).clamp(-1, 1)
 
 
 class NormalizedSACPolicy(NormalizedInputMixin, SACPolicy):

@@ -17,8 +17,10 @@ def optimize(optimizer: th.optim.Optimizer, loss: th.Tensor) -> th.Tensor:
     caller: on a GPU every read waits for the device)."""
     optimizer.zero_grad()
     # gradients for the optimiser's parameters only: e.g. an actor loss through the critic computes no gradients for
-    # the critic's weights (SB3 computes them and throws them away at the critic's next zero_grad)
-    loss.backward(inputs=[param for group in optimizer.param_groups for param in group["params"]])
+    # the critic's weights (SB3 computes them and throws them away at the critic's next zero_grad); frozen parameters
+    # (a residual actor's base) get none
+    params = [param for group in optimizer.param_groups for param in group["params"] if param.requires_grad]
+    loss.backward(inputs=params)
     optimizer.step()
     return loss.detach()
 

@@ -18,7 +18,7 @@ from sb3_dex.buffers import DemoHerReplayBuffer, DemoReplayBuffer, take_rows
 from sb3_dex.common.ddpg_family import ActorTerm, Minibatch, UpdateLoop, preferred, q_values
 from sb3_dex.common.demo_learning import DemoSource
 from sb3_dex.common.off_policy import TargetClip
-from sb3_dex.common.policies import DEXPolicy
+from sb3_dex.common.policies import BoundedCorrection, DEXPolicy
 from sb3_dex.common.training import TrainLog
 from sb3_dex.dex import DEX
 from sb3_dex.dex.dex import Guidance
@@ -40,7 +40,8 @@ class ProDEX(DEX):
     1. **the estimate**: a BC network (``expert_estimator="bc"``) trained on the demos with their own goals, before
        learning (``bc_kwargs["pretrain_steps"]``, 10k) and one step per gradient step (it follows the normaliser);
     2. **the start**: the actor and its target start as the pretrained BC network (``bc_init``); with
-       ``actor_warmup`` they stay it for the first env steps, while only the critic learns;
+       ``actor_warmup`` they stay it for the first env steps, while only the critic learns; with ``residual`` the
+       actor is that BC network, kept up to date, plus a learnt correction of at most ``residual`` per dimension;
     3. **the guidance weight**: ``α·mean|Q(s, π(s))|`` instead of α (``scale_alpha``, TD3+BC's normalisation), so the
        pull towards the estimate keeps its weight against Q as the returns grow;
     4. **proposals** (IBRL, Hu et al., 2023): explore around whichever of ``π(s)`` and ``π̂ᵉ(s)`` the critic values
@@ -85,6 +86,9 @@ class ProDEX(DEX):
         ``expert_estimator="bc"``; the BC network takes the actor's hidden layers unless ``bc_kwargs`` name them)
     :param actor_warmup: env steps (counted from the start of training) during which the actor is not trained but
         copied from the BC estimator at every ``train()`` call, so that only the critic learns (needs ``bc_init``)
+    :param residual: 0: the actor is its own network; above 0 (at most 2, the action range): the actor is
+        ``clip(π̂ᵉ(s) + residual·c(s), -1, 1)``, the BC estimator (copied at every ``train()`` call) plus a learnt
+        correction ``c`` in [-1, 1] that starts at zero (needs ``bc_init`` and sb3-dex's :class:`DEXPolicy`)
     :param expert_estimator: ``"knn"`` (kNN-LWR, default), ``"bc"`` (DEX-BC) or an :class:`ExpertEstimator`
     :param k: neighbours of the kNN estimator (paper: 5)
     :param knn_support: kNN support set: ``"batch"``, a fresh demo minibatch per gradient step (paper and reference),
@@ -149,6 +153,7 @@ class ProDEX(DEX):
         scale_alpha: bool = True,
         bc_init: bool = True,
         actor_warmup: int = 0,
+        residual: float = 0.0,
         expert_estimator: str | ExpertEstimator = "bc",
         k: int = 5,
         knn_support: Literal["batch", "all"] = "batch",
@@ -188,6 +193,13 @@ class ProDEX(DEX):
             raise ValueError(
                 f"actor_warmup must be >= 0 and needs bc_init (the actor is the BC estimator meanwhile), got "
                 f"actor_warmup={actor_warmup}, bc_init={bc_init}"
+            )
+        if isinstance(residual, (bool, np.bool_)) or not isinstance(residual, (int, float, np.number)):
+            raise TypeError(f"residual must be a number (the correction's bound), got {residual!r}")
+        if not 0 <= residual <= 2 or (residual and not bc_init):
+            raise ValueError(
+                f"residual must be in [0, 2] and needs bc_init (it corrects the BC estimator), got residual={residual}, "
+                f"bc_init={bc_init}"
             )
         if expert_estimator == "bc":
             bc_kwargs = {"pretrain_steps": self.default_bc_pretrain_steps, **(bc_kwargs or {})}
@@ -245,18 +257,26 @@ class ProDEX(DEX):
         self.scale_alpha = bool(scale_alpha)
         self.bc_init = bool(bc_init)
         self.actor_warmup = int(actor_warmup)
+        self.residual = float(residual)
         self._demo_support: Any = None
         self._proposal_counts = np.zeros(2, dtype=np.int64)  # (steps that took the proposal, guided acting steps)
         if _init_setup_model:
             self._setup_model()
 
+    def _setup_model(self) -> None:
+        if self.residual:
+            if not (isinstance(self.policy_class, type) and issubclass(self.policy_class, DEXPolicy)):
+                raise ValueError(f"residual needs sb3-dex's DEXPolicy (or a subclass), got {self.policy_class!r}")
+            self.policy_kwargs = {**self.policy_kwargs, "residual_bound": self.residual}
+        super()._setup_model()
+
     def _setup_estimator(self) -> None:
         if self.bc_init and "net_arch" not in self.bc_kwargs:
             # the BC network gets the actor's hidden layers, so that the actor can start as it
-            hidden = [layer.out_features for layer in self.actor.mu if isinstance(layer, nn.Linear)][:-1]
+            hidden = [layer.out_features for layer in self._bc_part(self.actor) if isinstance(layer, nn.Linear)][:-1]
             self.bc_kwargs = {**self.bc_kwargs, "net_arch": hidden}
         super()._setup_estimator()
-        if self.bc_init and _layers(self.actor.mu) != _layers(self.expert.net):
+        if self.bc_init and _layers(self._bc_part(self.actor)) != _layers(self.expert.net):
             raise ValueError(
                 "bc_init starts the actor as the BC network, so both need the same layers: give bc_kwargs=dict(net_arch="
                 "...) the actor's net_arch (and the policy the BC network's ReLU activation), or bc_init=False"
@@ -303,7 +323,7 @@ class ProDEX(DEX):
             return self._guided_actor_loss(data, term)
 
     def _plain_step(self) -> bool:
-        return super()._plain_step() and not self.actor_warmup
+        return super()._plain_step() and not self.actor_warmup and not self.residual
 
     def _warming_up(self) -> bool:
         return self.num_timesteps < self.actor_warmup
@@ -312,7 +332,8 @@ class ProDEX(DEX):
         # the normaliser moves with the data: the demo states are normalised anew for every train() call
         self._demo_support = None
         target_clip = super()._prepare_train()
-        if self._warming_up():
+        if self._warming_up() or self.residual:
+            # the BC estimator keeps learning (it follows the normaliser): the actor's copy of it follows too
             self._start_actor_from_bc()
         return target_clip
 
@@ -342,9 +363,13 @@ class ProDEX(DEX):
             )
 
     def _start_actor_from_bc(self) -> None:
-        """The actor and its target start as the pretrained BC network."""
+        """The actor and its target start as the pretrained BC network (with ``residual``: their base does)."""
         for actor in (self.actor, self.actor_target):
-            actor.mu.load_state_dict(self.expert.net.state_dict())
+            self._bc_part(actor).load_state_dict(self.expert.net.state_dict())
+
+    def _bc_part(self, actor: Any) -> nn.Sequential:
+        """The part of an actor that is a copy of the BC network: the whole network, or with ``residual`` its base."""
+        return cast(BoundedCorrection, actor.mu).base if self.residual else actor.mu
 
     def _record_train(self, log: TrainLog) -> None:
         super()._record_train(log)

@@ -179,7 +179,7 @@ def test_it_explores_around_the_action_the_critic_prefers():
 def test_each_addition_changes_what_is_learnt():
     reference = _trained()
     switched = [{"propose": False}, {"bootstrap_proposal": False}, {"scale_alpha": False}, {"bc_init": False}]
-    for change in [*switched, {"q_filter": True}, {"actor_warmup": 150}]:
+    for change in [*switched, {"q_filter": True}, {"actor_warmup": 150}, {"residual": 0.3}]:
         other = _trained(**change)
         pairs = zip(reference.policy.parameters(), other.policy.parameters(), strict=True)
         assert any(not th.equal(a, b) for a, b in pairs), change
@@ -222,6 +222,25 @@ def test_during_the_warmup_the_actor_is_the_bc_estimator_and_only_the_critic_lea
     assert any(not th.equal(a, b) for a, b in pairs)
 
 
+def test_with_a_residual_the_actor_is_the_bc_estimator_plus_a_bounded_learnt_correction():
+    model = _prodex(residual=0.3)
+    model.learn(40)
+    model._pretrain_bc()
+    states = model._demo_transitions().observations
+    assert th.equal(model.actor.mu(states), model.expert.estimate(states))  # the correction starts at zero
+    model.learn(300, reset_num_timesteps=False)
+    correction = model.actor.mu.correction
+    assert all(not p.requires_grad for p in model.actor.mu.base.parameters())
+    # its base follows the BC estimator, which goes on learning; only the correction is the actor's own
+    model._prepare_train()
+    for actor in (model.actor.mu, model.actor_target.mu):
+        assert all(th.equal(a, b) for a, b in zip(actor.base.parameters(), model.expert.net.parameters(), strict=True))
+    with th.no_grad():
+        bc, actions = model.expert.estimate(states), model.actor.mu(states)
+        assert (actions - bc).abs().max() <= 0.3 + 1e-6
+        assert not th.equal(actions, bc) and correction(states).abs().max() > 0
+
+
 def test_it_says_when_it_pretrains_bc_and_how_long_the_actor_stays_it(caplog):
     with caplog.at_level(logging.INFO, logger="sb3_dex"):
         _prodex(actor_warmup=250).learn(100)
@@ -239,13 +258,13 @@ def test_it_logs_how_often_the_proposals_win():
 
 
 def test_save_and_load_keep_its_settings_networks_and_buffer(tmp_path):
-    model = _trained(q_filter=True, actor_warmup=100)
+    model = _trained(q_filter=True, actor_warmup=100, residual=0.5)
     model.save(tmp_path / "prodex.zip")
     model.save_replay_buffer(tmp_path / "buffer.pkl")
     loaded = ProDEX.load(tmp_path / "prodex.zip", env=gym.make(ENV))
     loaded.load_replay_buffer(tmp_path / "buffer.pkl")
     switches = ("propose", "bootstrap_proposal", "q_filter", "scale_alpha", "bc_init")
-    assert all(getattr(loaded, name) for name in switches) and loaded.actor_warmup == 100
+    assert all(getattr(loaded, name) for name in switches) and loaded.actor_warmup == 100 and loaded.residual == 0.5
     assert loaded.replay_buffer.demo_ratio == 0.5 and len(loaded.critic.q_networks) == 2
     pairs = zip(model.expert.parameters(), loaded.expert.parameters(), strict=True)
     assert loaded._bc_pretrained and all(th.equal(a, b) for a, b in pairs)
@@ -288,8 +307,13 @@ def test_a_lockstep_group_of_one_is_the_run_alone(vectorize, estimator):
         ({"actor_warmup": -1}, ValueError),
         ({"actor_warmup": 100, **KNN}, ValueError),
         ({"actor_warmup": 1.5}, TypeError),
+        ({"residual": -0.1}, ValueError),
+        ({"residual": 2.5}, ValueError),
+        ({"residual": 0.3, "bc_init": False}, ValueError),
+        ({"residual": True}, TypeError),
+        ({"residual": "0.3"}, TypeError),
     ],
 )
 def test_bad_settings_are_refused_with_a_clear_error(kwargs, error):
-    with pytest.raises(error, match=r"propose|q_filter|demo_ratio|bc_init|actor_warmup"):
+    with pytest.raises(error, match=r"propose|q_filter|demo_ratio|bc_init|actor_warmup|residual"):
         _prodex(**kwargs)
