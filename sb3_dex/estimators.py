@@ -7,6 +7,7 @@ estimator regresses over it, the BC estimator ignores it.
 
 from __future__ import annotations
 
+import copy
 from typing import Protocol, runtime_checkable
 
 import torch as th
@@ -72,12 +73,18 @@ class BCExpert(nn.Module):
     Trained before learning (``pretrain_steps`` minibatches) and, if ``online``, one step per DEX gradient step on the
     demo batch, so it follows the moving observation normaliser. Saved and restored with the model.
 
+    With ``ema``, the estimate is a Polyak average of the trained network's weights (``average``): the trained
+    network's skill as a policy swings from one checkpoint to the next (on BiPegTransfer-v0 0.3–0.8 between 9k and
+    18k steps, where the average of rate 0.01 holds 0.7–1.0; ``docs/prodex.md``).
+
     :param state_dim: state size
     :param action_dim: action size
     :param net_arch: hidden layers
     :param learning_rate: Adam learning rate
     :param pretrain_steps: minibatch updates before learning starts
     :param online: keep training on the demo batch during learning
+    :param ema: ``None``: the estimate is the trained network; a rate in (0, 1]: the estimate is the average of its
+        weights, moved by this rate towards them after every step
     """
 
     uses_support = False
@@ -90,21 +97,35 @@ class BCExpert(nn.Module):
         learning_rate: float = 1e-3,
         pretrain_steps: int = 2000,
         online: bool = True,
+        ema: float | None = None,
     ):
         super().__init__()
+        if ema is not None and (isinstance(ema, bool) or not isinstance(ema, (int, float)) or not 0 < ema <= 1):
+            raise ValueError(f"the BC estimator's ema must be None or a rate in (0, 1], got {ema!r}")
         self.pretrain_steps = pretrain_steps
         self.online = online
+        self.ema = ema
         self.net = nn.Sequential(*create_mlp(state_dim, action_dim, list(net_arch), squash_output=True))
-        self.optimizer = th.optim.Adam(self.parameters(), lr=learning_rate)
+        self.optimizer = th.optim.Adam(self.net.parameters(), lr=learning_rate)
+        self.average = copy.deepcopy(self.net).requires_grad_(False) if ema is not None else None
+
+    @property
+    def policy(self) -> nn.Sequential:
+        """The network that gives the estimate: the trained one, or with ``ema`` its average."""
+        return self.net if self.average is None else self.average
 
     def estimate(
         self, states: th.Tensor, support_states: th.Tensor | None = None, support_actions: th.Tensor | None = None
     ) -> th.Tensor:
-        return self.net(states)
+        return self.policy(states)
 
     def train_step(self, states: th.Tensor, actions: th.Tensor) -> th.Tensor:
         """One supervised step on ``(states, actions)``; returns the loss ``mean ‖π(s) - a‖² / dim_a`` (detached)."""
-        return optimize(self.optimizer, action_distance(self.net(states), actions).mean())
+        loss = optimize(self.optimizer, action_distance(self.net(states), actions).mean())
+        if self.average is not None:
+            with th.no_grad():
+                th._foreach_lerp_(list(self.average.parameters()), list(self.net.parameters()), self.ema)
+        return loss
 
 
 def action_distance(a: th.Tensor, b: th.Tensor) -> th.Tensor:

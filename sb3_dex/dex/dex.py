@@ -74,7 +74,7 @@ class DEX(DemoLearningMixin, DDPGFamily):
     :param action_l2: weight of the actor's action penalty ``mean(π(s)²)`` (reference: 1)
     :param target_clip: clip of the critic target: ``"auto"`` uses ``[-5/(1-γ), 0]`` when all rewards seen before the
         first update (demos included) are sparse in {-1, 0}, and no clip otherwise; a ``(low, high)`` pair; or ``None``
-    :param bc_kwargs: options of the BC estimator (``net_arch``, ``learning_rate``, ``pretrain_steps``, ``online``)
+    :param bc_kwargs: options of the BC estimator (``net_arch``, ``learning_rate``, ``pretrain_steps``, ``online``, ``ema``)
     :param update_loop: ``"fast"``: every minibatch, demo batch and kNN estimate of a ``train()`` call drawn in one go,
         fused optimiser and target updates; ``"reference"``: one minibatch at a time with SB3's own calls, so that
         with α = 0 DEX is SB3's TD3 + HER bit for bit (see :mod:`sb3_dex.common.ddpg_family`)

@@ -66,6 +66,29 @@ def test_bc_fits_a_known_linear_expert():
     assert error.item() < 1e-3
 
 
+def test_with_ema_the_bc_estimate_is_the_polyak_average_of_the_trained_weights():
+    th.manual_seed(0)
+    expert = BCExpert(4, 2, net_arch=[16], ema=0.1)
+    average = [p.clone() for p in expert.net.parameters()]
+    states, actions = th.rand(64, 4), th.rand(64, 2) * 2 - 1
+    for _ in range(3):
+        expert.train_step(states, actions)
+        average = [a + 0.1 * (p.detach() - a) for a, p in zip(average, expert.net.parameters(), strict=True)]
+    for expected, got in zip(average, expert.average.parameters(), strict=True):
+        th.testing.assert_close(got, expected)
+    assert not th.equal(expert.estimate(states), expert.net(states))
+    th.testing.assert_close(expert.estimate(states), expert.average(states))
+    assert not any(p.requires_grad for p in expert.average.parameters())
+    plain = BCExpert(4, 2)
+    assert plain.average is None and plain.policy is plain.net
+
+
+@pytest.mark.parametrize("ema", [0.0, 1.5, -0.1, True, "0.1"])
+def test_bc_rejects_a_bad_ema_rate(ema):
+    with pytest.raises(ValueError, match="ema must be None or a rate in"):
+        BCExpert(4, 2, ema=ema)
+
+
 def test_estimators_follow_the_protocol():
     assert isinstance(KNNExpert(), ExpertEstimator)
     assert isinstance(BCExpert(3, 2), ExpertEstimator)

@@ -209,6 +209,16 @@ def test_the_actor_and_its_target_start_as_the_pretrained_bc_network():
     assert th.equal(model.actor.mu(states), model.expert.estimate(states))
 
 
+def test_with_an_averaged_bc_estimate_the_actor_starts_as_the_average():
+    model = _prodex(bc_kwargs={**SMALL_BC, "ema": 0.05})
+    model.learn(40)
+    model._pretrain_bc()
+    average = list(model.expert.average.parameters())
+    assert any(not th.equal(a, b) for a, b in zip(average, model.expert.net.parameters(), strict=True))
+    for actor in (model.actor.mu, model.actor_target.mu):
+        assert all(th.equal(a, b) for a, b in zip(actor.parameters(), average, strict=True))
+
+
 def test_during_the_warmup_the_actor_is_the_bc_estimator_and_only_the_critic_learns():
     frozen_bc = {**SMALL_BC, "online": False}  # a BC estimate that stops at its pretraining: exact comparisons
     warming = _prodex(actor_warmup=10_000, bc_kwargs=frozen_bc)
@@ -258,7 +268,7 @@ def test_it_logs_how_often_the_proposals_win():
 
 
 def test_save_and_load_keep_its_settings_networks_and_buffer(tmp_path):
-    model = _trained(q_filter=True, actor_warmup=100, residual=0.5)
+    model = _trained(q_filter=True, actor_warmup=100, residual=0.5, bc_kwargs={**SMALL_BC, "ema": 0.05})
     model.save(tmp_path / "prodex.zip")
     model.save_replay_buffer(tmp_path / "buffer.pkl")
     loaded = ProDEX.load(tmp_path / "prodex.zip", env=gym.make(ENV))
@@ -267,7 +277,7 @@ def test_save_and_load_keep_its_settings_networks_and_buffer(tmp_path):
     assert all(getattr(loaded, name) for name in switches) and loaded.actor_warmup == 100 and loaded.residual == 0.5
     assert loaded.replay_buffer.demo_ratio == 0.5 and len(loaded.critic.q_networks) == 2
     pairs = zip(model.expert.parameters(), loaded.expert.parameters(), strict=True)
-    assert loaded._bc_pretrained and all(th.equal(a, b) for a, b in pairs)
+    assert loaded._bc_pretrained and loaded.expert.ema == 0.05 and all(th.equal(a, b) for a, b in pairs)
     obs = model._last_obs
     assert np.array_equal(model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0])
     loaded.learn(100, reset_num_timesteps=False)
