@@ -122,7 +122,7 @@ class BCExpert(nn.Module):
     def train_step(self, states: th.Tensor, actions: th.Tensor) -> th.Tensor:
         """One supervised step on ``(states, actions)``; returns the loss ``mean ‖π(s) - a‖² / dim_a`` (detached)."""
         loss = optimize(self.optimizer, action_distance(self.net(states), actions).mean())
-        if self.average is not None:
+        if self.average is not None and self.ema is not None:
             with th.no_grad():
                 th._foreach_lerp_(list(self.average.parameters()), list(self.net.parameters()), self.ema)
         return loss

@@ -59,6 +59,15 @@ class Cell:
         # frozen: the recorded name of a method (read from a result file) becomes the method's own name
         object.__setattr__(self, "algo", _METHOD_NAMES.get(self.algo, self.algo))
 
+    def __hash__(self) -> int:
+        # the overrides may hold dicts (e.g. bc_kwargs), so the fields are hashed through their text
+        return hash((self.name, self.overrides_text))
+
+    @property
+    def overrides_text(self) -> str:
+        """The overrides as canonical JSON (hashable, whatever their values)."""
+        return json.dumps(dict(self.overrides), sort_keys=True)
+
     @property
     def recorded_algo(self) -> str:
         """The method's name in result file names and records (:data:`RESULT_NAMES`)."""
@@ -71,9 +80,8 @@ class Cell:
         if self.eval_every != EVAL_EVERY or self.eval_episodes != EVAL_EPISODES:
             base += f"__eval{self.eval_every}x{self.eval_episodes}"
         if self.overrides:
-            text = json.dumps(dict(self.overrides), sort_keys=True)
             readable = "_".join(f"{k}{v}" for k, v in self.overrides)[:40]
-            base += f"__{readable}_{hashlib.sha256(text.encode()).hexdigest()[:6]}"
+            base += f"__{readable}_{hashlib.sha256(self.overrides_text.encode()).hexdigest()[:6]}"
         return "".join(c if c.isalnum() or c in "-_." else "_" for c in base)
 
     def to_dict(self) -> dict[str, Any]:

@@ -103,7 +103,7 @@ def lockstep_jobs(cells: Sequence[Cell], size: int) -> list[tuple[Cell, ...]]:
     see :mod:`sb3_dex.lockstep`); every other cell is a job of its own. The order of first appearance is kept."""
     groups: dict[Any, list[Cell]] = {}
     for cell in cells:
-        key = (cell.algo, cell.task, cell.steps, cell.n_demos, cell.eval_every, cell.eval_episodes, cell.overrides)
+        key = (cell.algo, cell.task, cell.steps, cell.n_demos, cell.eval_every, cell.eval_episodes, cell.overrides_text)
         groups.setdefault(key if size > 1 and supports_lockstep(cell.algo) else cell, []).append(cell)
     return [tuple(members[i : i + size]) for members in groups.values() for i in range(0, len(members), max(size, 1))]
 
