@@ -35,7 +35,7 @@ from sb3_dex.benchmark.report import (
     table_two,
     write_report,
 )
-from sb3_dex.benchmark.runner import Progress
+from sb3_dex.benchmark.runner import Progress, lockstep_jobs
 from sb3_dex.benchmark.train import _Evaluation, evaluate, run_cell
 
 TESTS = Path(__file__).parents[1]
@@ -216,6 +216,16 @@ def test_cells_and_presets():
         "BiPegTransfer-v0",
     ]
     assert parse_seeds("0-2,5") == [0, 1, 2, 5]
+
+
+def test_cells_take_dict_valued_settings_and_group_by_them():
+    settings = ({"bc_kwargs": {"ema": 0.01}}, {"bc_kwargs": {"ema": 0.001}})
+    cells = make_cells(["dex"], ["NeedlePick-v0"], [0, 1], overrides=settings)
+    assert len({c.name for c in cells}) == len(set(cells)) == 4
+    assert Cell.from_dict(json.loads(json.dumps(cells[0].to_dict()))) == cells[0]
+    jobs = lockstep_jobs(cells, 2)
+    assert sorted(len(job) for job in jobs) == [2, 2]
+    assert all(len({c.overrides_text for c in job}) == 1 for job in jobs)
 
 
 class _Constant:
