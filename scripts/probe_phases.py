@@ -10,6 +10,9 @@ Usage::
 
     python scripts/probe_phases.py --algo prodex --env BiPegTransfer-v0 --seed 0 \\
         --model results/prodex/partial/prodex__BiPegTransfer-v0__seed0__100000steps__100demos/model.zip
+
+``--bounds 0.1 0.05 0`` adds, for an actor with a ``residual`` correction, the same actor with its correction scaled
+to each bound (0: the BC estimate it corrects); ``--shrink 0.95`` the estimate with its actions times 0.95.
 """
 
 from __future__ import annotations
@@ -69,6 +72,16 @@ def main() -> None:
     parser.add_argument("--buffer", type=Path, help="its replay buffer (default: replay_buffer.pkl beside the model)")
     parser.add_argument("--seed", type=int, default=0, help="the run's seed (picks the evaluation episodes)")
     parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument(
+        "--bounds",
+        type=float,
+        nargs="*",
+        default=[],
+        help="for a ProDEX actor with a residual: also run it with its correction scaled to each of these bounds",
+    )
+    parser.add_argument(
+        "--shrink", type=float, nargs="*", default=[], help="also run the estimate with its actions times each factor"
+    )
     args = parser.parse_args()
 
     th.set_num_threads(1)
@@ -78,9 +91,29 @@ def main() -> None:
     probe = PROBES[args.env]
     seeds = [1_000_000 + 1000 * args.seed + i for i in range(args.episodes)]
     print(f"{args.model} at {model.num_timesteps} env steps, {args.episodes} episodes")
-    for name, policy in policies(model).items():
+    if args.bounds:
+        # the actor's base as the BC estimate is now (it is copied at every train() call, so it lags by one call)
+        model._start_actor_from_bc()
+        with th.no_grad():
+            states = model._as_states(model.replay_buffer.demo_transitions(None, next_actions=False)).observations
+            correction = model.actor.mu.bound * model.actor.mu.correction(states)
+        rms = correction.pow(2).mean(0).sqrt()
+        near_bound = (correction.abs() > 0.9 * model.actor.mu.bound).float().mean()
+        print(f"correction on the demo states: rms per dimension {rms.min():.3f}-{rms.max():.3f}, ", end="")
+        print(f"within 10 % of its bound {near_bound:.2%}")
+
+    def report(name: str, policy: Policy) -> None:
         summary = summarise([run_episode(env, seed, probe, policy, None) for seed in seeds], probe)
-        print(f"{name:>16}: success {summary['success']:.2f}, phases {json.dumps(summary['phase_reach'])}")
+        print(f"{name:>16}: success {summary['success']:.2f}, phases {json.dumps(summary['phase_reach'])}", flush=True)
+
+    for name, policy in policies(model).items():
+        report(name, policy)
+    estimate = policies(model)["estimate"]
+    for factor in args.shrink:
+        report(f"estimate x {factor:g}", lambda obs, expert_action, f=factor: estimate(obs, expert_action) * f)
+    for bound in args.bounds:
+        model.actor.mu.bound = bound
+        report(f"actor, bound {bound:g}", policies(model)["actor"])
 
 
 if __name__ == "__main__":
