@@ -15,7 +15,7 @@ from stable_baselines3.common.utils import obs_as_tensor
 from torch import nn
 
 from sb3_dex.buffers import DemoHerReplayBuffer, DemoReplayBuffer, take_rows
-from sb3_dex.common.ddpg_family import ActorTerm, Minibatch, UpdateLoop, preferred, q_values
+from sb3_dex.common.ddpg_family import ActorTerm, Minibatch, TargetTerm, UpdateLoop, preferred, q_values
 from sb3_dex.common.demo_learning import DemoSource
 from sb3_dex.common.off_policy import TargetClip
 from sb3_dex.common.policies import BoundedCorrection, DEXPolicy
@@ -89,6 +89,9 @@ class ProDEX(DEX):
     :param residual: 0: the actor is its own network; above 0 (at most 2, the action range): the actor is
         ``clip(π̂ᵉ(s) + residual·c(s), -1, 1)``, the BC estimator (copied at every ``train()`` call) plus a learnt
         correction ``c`` in [-1, 1] that starts at zero (needs ``bc_init`` and sb3-dex's :class:`DEXPolicy`)
+    :param conservative: weight β of a conservative critic term ``β·mean(Q(s, π(s)) - Q(s, a))`` over the replay batch
+        (CQL's gap, Kumar et al., 2020, for a deterministic actor): the critic learns to value the actor's own actions no
+        higher than the stored ones unless the returns say so (0: off)
     :param expert_estimator: ``"knn"`` (kNN-LWR, default), ``"bc"`` (DEX-BC) or an :class:`ExpertEstimator`
     :param k: neighbours of the kNN estimator (paper: 5)
     :param knn_support: kNN support set: ``"batch"``, a fresh demo minibatch per gradient step (paper and reference),
@@ -154,6 +157,7 @@ class ProDEX(DEX):
         bc_init: bool = True,
         actor_warmup: int = 0,
         residual: float = 0.0,
+        conservative: float = 0.0,
         expert_estimator: str | ExpertEstimator = "bc",
         k: int = 5,
         knn_support: Literal["batch", "all"] = "batch",
@@ -201,6 +205,10 @@ class ProDEX(DEX):
                 f"residual must be in [0, 2] and needs bc_init (it corrects the BC estimator), got residual={residual}, "
                 f"bc_init={bc_init}"
             )
+        if isinstance(conservative, (bool, np.bool_)) or not isinstance(conservative, (int, float, np.number)):
+            raise TypeError(f"conservative must be a number (the weight of the critic's gap term), got {conservative!r}")
+        if not 0 <= conservative < float("inf"):
+            raise ValueError(f"conservative must be a finite number >= 0, got {conservative}")
         if expert_estimator == "bc":
             bc_kwargs = {"pretrain_steps": self.default_bc_pretrain_steps, **(bc_kwargs or {})}
         # the demo share is a setting of sb3-dex's demo buffers; another buffer class keeps its own sampling
@@ -258,6 +266,7 @@ class ProDEX(DEX):
         self.bc_init = bool(bc_init)
         self.actor_warmup = int(actor_warmup)
         self.residual = float(residual)
+        self.conservative = float(conservative)
         self._demo_support: Any = None
         self._proposal_counts = np.zeros(2, dtype=np.int64)  # (steps that took the proposal, guided acting steps)
         if _init_setup_model:
@@ -316,6 +325,27 @@ class ProDEX(DEX):
 
         return guidance
 
+    def _critic_loss(
+        self,
+        data: Any,
+        target_clip: tuple[float, float] | None,
+        log: TrainLog,
+        term: TargetTerm | None = None,
+        proposal: th.Tensor | None = None,
+    ) -> th.Tensor:
+        """The TD loss plus ``β·mean(Q(s, π(s)) - Q(s, a))`` (``conservative``): the actor pushes to wherever the critic
+        rates its actions higher than the data's, and on the bimanual tasks the critic is wrong about that early on."""
+        loss = super()._critic_loss(data, target_clip, log, term, proposal)
+        if not self.conservative:
+            return loss
+        with th.no_grad():
+            actions_pi = self.actor.mu(data.observations)
+        own = q_values(self.critic, data.observations, actions_pi)
+        stored = q_values(self.critic, data.observations, data.actions)
+        gap = th.stack([(q_pi - q_data).mean() for q_pi, q_data in zip(own, stored, strict=True)]).sum()
+        log.add(conservative_gap=gap.detach() / len(own))
+        return loss + self.conservative * gap
+
     def _actor_step(self, data: Any, term: ActorTerm | None = None) -> th.Tensor:
         if not self._warming_up():
             return super()._actor_step(data, term)
@@ -323,7 +353,7 @@ class ProDEX(DEX):
             return self._guided_actor_loss(data, term)
 
     def _plain_step(self) -> bool:
-        return super()._plain_step() and not self.actor_warmup and not self.residual
+        return super()._plain_step() and not (self.actor_warmup or self.residual or self.conservative)
 
     def _warming_up(self) -> bool:
         return self.num_timesteps < self.actor_warmup

@@ -179,7 +179,7 @@ def test_it_explores_around_the_action_the_critic_prefers():
 def test_each_addition_changes_what_is_learnt():
     reference = _trained()
     switched = [{"propose": False}, {"bootstrap_proposal": False}, {"scale_alpha": False}, {"bc_init": False}]
-    for change in [*switched, {"q_filter": True}, {"actor_warmup": 150}, {"residual": 0.3}]:
+    for change in [*switched, {"q_filter": True}, {"actor_warmup": 150}, {"residual": 0.3}, {"conservative": 1.0}]:
         other = _trained(**change)
         pairs = zip(reference.policy.parameters(), other.policy.parameters(), strict=True)
         assert any(not th.equal(a, b) for a, b in pairs), change
@@ -249,6 +249,20 @@ def test_with_a_residual_the_actor_is_the_bc_estimator_plus_a_bounded_learnt_cor
         bc, actions = model.expert.estimate(states), model.actor.mu(states)
         assert (actions - bc).abs().max() <= 0.3 + 1e-6
         assert not th.equal(actions, bc) and correction(states).abs().max() > 0
+
+
+def test_the_conservative_term_is_the_gap_between_the_actors_and_the_stored_actions_values():
+    model = _trained(conservative=2.0)
+    batch = model._draw_minibatches(1, 16).step(0)
+    data, log = batch.replay, TrainLog()
+    plain = DEX._critic_loss(model, data, None, TrainLog())
+    with th.no_grad():
+        actions_pi = model.actor.mu(data.observations)
+    own, stored = (q_values(model.critic, data.observations, a) for a in (actions_pi, data.actions))
+    gap = sum((a - b).mean() for a, b in zip(own, stored, strict=True))
+    th.testing.assert_close(model._critic_loss(data, None, log), plain + 2.0 * gap)
+    model.train(gradient_steps=2, batch_size=16)
+    assert model.logger.name_to_value["train/conservative_gap"] != 0
 
 
 def test_it_says_when_it_pretrains_bc_and_how_long_the_actor_stays_it(caplog):
@@ -322,8 +336,11 @@ def test_a_lockstep_group_of_one_is_the_run_alone(vectorize, estimator):
         ({"residual": 0.3, "bc_init": False}, ValueError),
         ({"residual": True}, TypeError),
         ({"residual": "0.3"}, TypeError),
+        ({"conservative": -1.0}, ValueError),
+        ({"conservative": float("nan")}, ValueError),
+        ({"conservative": None}, TypeError),
     ],
 )
 def test_bad_settings_are_refused_with_a_clear_error(kwargs, error):
-    with pytest.raises(error, match=r"propose|q_filter|demo_ratio|bc_init|actor_warmup|residual"):
+    with pytest.raises(error, match=r"propose|q_filter|demo_ratio|bc_init|actor_warmup|residual|conservative"):
         _prodex(**kwargs)
