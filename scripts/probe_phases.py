@@ -106,14 +106,14 @@ def main() -> None:
         summary = summarise([run_episode(env, seed, probe, policy, None) for seed in seeds], probe)
         print(f"{name:>16}: success {summary['success']:.2f}, phases {json.dumps(summary['phase_reach'])}", flush=True)
 
-    for name, policy in policies(model).items():
+    probed = policies(model)
+    for name, policy in probed.items():
         report(name, policy)
-    estimate = policies(model)["estimate"]
     for factor in args.shrink:
-        report(f"estimate x {factor:g}", lambda obs, expert_action, f=factor: estimate(obs, expert_action) * f)
+        report(f"estimate x {factor:g}", lambda obs, expert, f=factor: probed["estimate"](obs, expert) * f)
     for bound in args.bounds:
-        model.actor.mu.bound = bound
-        report(f"actor, bound {bound:g}", policies(model)["actor"])
+        model.actor.mu.bound = bound  # the actor's policy reads the bound at every call
+        report(f"actor, bound {bound:g}", probed["actor"])
 
 
 if __name__ == "__main__":

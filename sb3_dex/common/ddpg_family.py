@@ -179,6 +179,11 @@ class DDPGFamily(NormalizedOffPolicyMixin, TD3):
         """What the method adds to the actor loss of ``batch``; None: nothing."""
         return None
 
+    def _critic_penalty(self, data: Any, current_q_values: tuple[th.Tensor, ...], log: TrainLog) -> th.Tensor | None:
+        """What the method adds to the critic loss of ``data``, given the critics' values of its stored actions;
+        None: nothing."""
+        return None
+
     # ------------------------------------------------------------------------------------- update steps
     def _critic_step(
         self,
@@ -200,7 +205,8 @@ class DDPGFamily(NormalizedOffPolicyMixin, TD3):
         proposal: th.Tensor | None = None,
     ) -> th.Tensor:
         """The critic's loss towards ``r + γ·min Q'(s', a') - term(π'(s') + ε)``, clipped if asked, where ``a'`` is
-        ``π'(s') + ε``, or the ``proposal`` wherever the target critic values it higher."""
+        ``π'(s') + ε``, or the ``proposal`` wherever the target critic values it higher; plus the method's
+        :meth:`_critic_penalty`."""
         discounts = data.discounts if data.discounts is not None else self.gamma
         with th.no_grad():
             next_actions = self._target_actions(data)
@@ -215,10 +221,11 @@ class DDPGFamily(NormalizedOffPolicyMixin, TD3):
             if target_clip is not None:
                 target_q_values = target_q_values.clamp(*target_clip)
             log.add_summary(target_q=target_q_values)
-        losses = [
-            F.mse_loss(current_q, target_q_values) for current_q in q_values(self.critic, data.observations, data.actions)
-        ]
-        return losses[0] if len(losses) == 1 else sum(losses)  # type: ignore[return-value]
+        current_q_values = q_values(self.critic, data.observations, data.actions)
+        losses = [F.mse_loss(current_q, target_q_values) for current_q in current_q_values]
+        loss: th.Tensor = losses[0] if len(losses) == 1 else sum(losses)  # type: ignore[assignment]
+        penalty = self._critic_penalty(data, current_q_values, log)
+        return loss if penalty is None else loss + penalty
 
     def _target_actions(self, data: Any) -> th.Tensor:
         """``π'(s') + ε`` with TD3's clipped smoothing noise ε, in [-1, 1]."""

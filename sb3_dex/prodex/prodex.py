@@ -15,7 +15,8 @@ from stable_baselines3.common.utils import obs_as_tensor
 from torch import nn
 
 from sb3_dex.buffers import DemoHerReplayBuffer, DemoReplayBuffer, take_rows
-from sb3_dex.common.ddpg_family import ActorTerm, Minibatch, TargetTerm, UpdateLoop, preferred, q_values
+from sb3_dex.common.checks import check_real
+from sb3_dex.common.ddpg_family import ActorTerm, Minibatch, UpdateLoop, preferred, q_values
 from sb3_dex.common.demo_learning import DemoSource
 from sb3_dex.common.off_policy import TargetClip
 from sb3_dex.common.policies import BoundedCorrection, DEXPolicy
@@ -200,15 +201,11 @@ class ProDEX(DEX):
             )
         if isinstance(residual, (bool, np.bool_)) or not isinstance(residual, (int, float, np.number)):
             raise TypeError(f"residual must be a number (the correction's bound), got {residual!r}")
-        if not 0 <= residual <= 2 or (residual and not bc_init):
-            raise ValueError(
-                f"residual must be in [0, 2] and needs bc_init (it corrects the BC estimator), got residual={residual}, "
-                f"bc_init={bc_init}"
-            )
+        if check_real("residual", residual, low=0, high=2) and not bc_init:
+            raise ValueError(f"residual needs bc_init (it corrects the BC estimator), got residual={residual}")
         if isinstance(conservative, (bool, np.bool_)) or not isinstance(conservative, (int, float, np.number)):
             raise TypeError(f"conservative must be a number (the weight of the critic's gap term), got {conservative!r}")
-        if not 0 <= conservative < float("inf"):
-            raise ValueError(f"conservative must be a finite number >= 0, got {conservative}")
+        check_real("conservative", conservative, low=0)
         if expert_estimator == "bc":
             bc_kwargs = {"pretrain_steps": self.default_bc_pretrain_steps, **(bc_kwargs or {})}
         # the demo share is a setting of sb3-dex's demo buffers; another buffer class keeps its own sampling
@@ -325,26 +322,17 @@ class ProDEX(DEX):
 
         return guidance
 
-    def _critic_loss(
-        self,
-        data: Any,
-        target_clip: tuple[float, float] | None,
-        log: TrainLog,
-        term: TargetTerm | None = None,
-        proposal: th.Tensor | None = None,
-    ) -> th.Tensor:
-        """The TD loss plus ``β·mean(Q(s, π(s)) - Q(s, a))`` (``conservative``): the actor pushes to wherever the critic
-        rates its actions higher than the data's, and on the bimanual tasks the critic is wrong about that early on."""
-        loss = super()._critic_loss(data, target_clip, log, term, proposal)
+    def _critic_penalty(self, data: Any, current_q_values: tuple[th.Tensor, ...], log: TrainLog) -> th.Tensor | None:
+        """``β·mean(Q(s, π(s)) - Q(s, a))`` (``conservative``): the actor pushes to wherever the critic rates its actions
+        higher than the data's, and on the bimanual tasks the critic is wrong about that early on."""
         if not self.conservative:
-            return loss
+            return None
         with th.no_grad():
             actions_pi = self.actor.mu(data.observations)
         own = q_values(self.critic, data.observations, actions_pi)
-        stored = q_values(self.critic, data.observations, data.actions)
-        gap = th.stack([(q_pi - q_data).mean() for q_pi, q_data in zip(own, stored, strict=True)]).sum()
+        gap = th.stack([(q_pi - q_data).mean() for q_pi, q_data in zip(own, current_q_values, strict=True)]).sum()
         log.add(conservative_gap=gap.detach() / len(own))
-        return loss + self.conservative * gap
+        return self.conservative * gap
 
     def _actor_step(self, data: Any, term: ActorTerm | None = None) -> th.Tensor:
         if not self._warming_up():

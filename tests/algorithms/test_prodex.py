@@ -255,7 +255,9 @@ def test_the_conservative_term_is_the_gap_between_the_actors_and_the_stored_acti
     model = _trained(conservative=2.0)
     batch = model._draw_minibatches(1, 16).step(0)
     data, log = batch.replay, TrainLog()
-    plain = DEX._critic_loss(model, data, None, TrainLog())
+    model.conservative = 0.0
+    plain = model._critic_loss(data, None, TrainLog())
+    model.conservative = 2.0
     with th.no_grad():
         actions_pi = model.actor.mu(data.observations)
     own, stored = (q_values(model.critic, data.observations, a) for a in (actions_pi, data.actions))
