@@ -126,6 +126,18 @@ DOMAIN_OF = {env_id: DOMAINS[info.domain] for env_id, info in TASKS.items()}
 CORE = ["dex", "ddpgbc", "td3_norm"]
 OTHERS = ["ddpg_norm", "sac_norm", "bc", "vinn", "col", "sqil", "awac", "amp", "dex_ac", "dex_ra", "dex_bc"]
 
+#: ProDEX's actor regressed onto the stored actions it values above its own (not along the critic's gradient), acting
+#: as the average of its weights, and deployed as the critics' choice between it and the averaged BC estimate: the
+#: setting that places the block on BiPegTransfer (docs/prodex.md), to be measured on every task
+PRODEX_AWR = {
+    "scale_alpha": False,
+    "advantage_temperature": 1.0,
+    "action_l2": 0.0,
+    "bc_kwargs": {"ema": 0.01},
+    "averaged_actor": True,
+    "deploy_proposal": True,
+}
+
 #: named sweeps (``--preset``): (algos, tasks, seeds, extra make_cells keyword arguments)
 SWEEPS: dict[str, tuple[list[str], list[str], list[int], dict[str, Any]]] = {
     # Table I, in the order the results are published: (a), (b), (c), (d)
@@ -140,6 +152,7 @@ SWEEPS: dict[str, tuple[list[str], list[str], list[int], dict[str, Any]]] = {
     "k": (["dex"], PSM + BIPSM, [0, 1, 2], {"overrides": [{"k": k} for k in (1, 3, 5, 7, 9)]}),
     # sb3-dex's own method (docs/prodex.md), the bimanual tasks first
     "prodex": (["prodex"], BIPSM + PSM + ECM, [0, 1, 2], {}),
+    "prodex-awr": (["prodex"], BIPSM + PSM + ECM, [0, 1, 2], {"overrides": [PRODEX_AWR]}),
 }
 
 

@@ -576,6 +576,77 @@ def sweep_tables(sweeps: dict[str, dict[str, dict[float, list[float]]]]) -> str:
     return "\n\n".join(parts)
 
 
+# ------------------------------------------------------------------------------------------- other settings
+def _is_sweep(record: dict[str, Any]) -> bool:
+    cell = record["cell"]
+    return cell["algo"] == "dex" and len(cell["overrides"]) == 1 and next(iter(cell["overrides"])) in SWEPT
+
+
+def other_settings(records: Sequence[dict[str, Any]], reps: int = 20_000) -> list[dict[str, Any]]:
+    """The runs at Table I's env steps and demonstrations whose method settings differ from Table I's and are not
+    a Fig. 4 sweep: per method and settings, the runs per task, the IQM over them with its 95% stratified-bootstrap
+    CI, and the method's Table I runs on the same (task, seed) cells for comparison."""
+    steps, n_demos, overrides = main_setting(records)
+    found: dict[tuple[str, str], Selection] = {}
+    for record in records:
+        cell = record["cell"]
+        if cell["steps"] != steps or cell["overrides"] == overrides or _is_sweep(record):
+            continue
+        if cell["n_demos"] != n_demos and _uses_demos(record):
+            continue
+        algo, task, seed = _key(record)
+        key = (algo, json.dumps(cell["overrides"], sort_keys=True))
+        found.setdefault(key, defaultdict(lambda: defaultdict(dict)))[algo][task][seed] = record
+    table = select(records)
+    settings = []
+    rank = {algo: i for i, algo in enumerate(_order({algo for algo, _ in found}))}
+    for (algo, text), data in sorted(found.items(), key=lambda item: (rank[item[0][0]], item[0][1])):
+        cells = run_cells(data[algo], data[algo])
+        shared = cells & run_cells(table.get(algo, {}), table.get(algo, {}))
+        settings.append(
+            {
+                "algo": algo,
+                "overrides": json.loads(text),
+                "runs": {task: [data[algo][task][s]["score"] for s in sorted(data[algo][task])] for task in data[algo]},
+                "iqm": bootstrap_iqm(score_groups(data[algo], cells), reps),
+                "cells": _cell_list(cells),
+                "same_cells": {
+                    "cells": _cell_list(shared),
+                    "iqm": bootstrap_iqm(score_groups(data[algo], shared), reps) if shared else None,
+                    "table_iqm": bootstrap_iqm(score_groups(table[algo], shared), reps) if shared else None,
+                },
+            }
+        )
+    return settings
+
+
+def other_settings_table(settings: Sequence[dict[str, Any]]) -> str:
+    """Markdown of :func:`other_settings`: a row per method and settings."""
+    tasks = _task_order(t for entry in settings for t in entry["runs"])
+    lines = [
+        "| Method | Settings | " + " | ".join(SHORT.get(t, t) for t in tasks) + " | IQM | Same runs: these settings "
+        "/ Table I's |",
+        "|---" * (len(tasks) + 4) + "|",
+    ]
+    for entry in settings:
+        runs = entry["runs"]
+        cells = [f"{np.mean(runs[t]):.2f} ± {np.std(runs[t]):.2f} ({len(runs[t])})" if t in runs else "–" for t in tasks]
+        same = entry["same_cells"]
+        versus = (
+            f"{_interval_text(same['iqm'])} / {_interval_text(same['table_iqm'])} "
+            f"({describe_cells(map(tuple, same['cells']))})"
+            if same["cells"]
+            else "no shared runs"
+        )
+        text = ", ".join(f"`{name}={json.dumps(value)}`" for name, value in entry["overrides"].items())
+        lines.append(
+            f"| {NAMES.get(entry['algo'], entry['algo'])} | {text} | "
+            + " | ".join(cells)
+            + f" | {_interval_text(entry['iqm'])} | {versus} |"
+        )
+    return "\n".join(lines)
+
+
 def plot_curves(records: Sequence[dict[str, Any]], path: Path) -> None:
     """Learning curves per task: mean ± std over seeds of the evaluation score against env steps."""
     import matplotlib
@@ -783,6 +854,7 @@ def comparisons(records: Sequence[dict[str, Any]], reps: int = 20_000) -> dict[s
         "profiles": profiles(data, shared, reps),
         "efficiency": efficiency(data, reps),
         "sweeps": sweep_scores(records),
+        "other_settings": other_settings(records, reps),
     }
 
 
@@ -852,6 +924,18 @@ def comparison_sections(
         ]
     else:
         lines.append("No result files of the α or k sweeps (presets `alpha`, `k`) yet.")
+    if results["other_settings"]:
+        lines += [
+            "",
+            "## Other settings",
+            "",
+            "Runs at Table I's env steps and demonstrations with method settings other than Table I's (`--set` values; "
+            "the Fig. 4 sweeps are above): mean ± std over seeds (number of seeds) per task, the IQM over all of a "
+            "row's runs × tasks with its 95% stratified-bootstrap confidence interval, and the IQMs of these settings "
+            "and of the method's Table I runs over the (task, seed) cells both have.",
+            "",
+            other_settings_table(results["other_settings"]),
+        ]
     return lines
 
 
@@ -922,6 +1006,7 @@ __all__ = [
     "comparisons",
     "describe_cells",
     "load_records",
+    "other_settings",
     "performance_profile",
     "plot_curves",
     "plot_efficiency",

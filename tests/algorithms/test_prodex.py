@@ -17,7 +17,7 @@ from stable_baselines3.common.logger import configure
 
 from sb3_dex import DEX
 from sb3_dex.baselines import make_model
-from sb3_dex.benchmark.cells import preset_cells
+from sb3_dex.benchmark.cells import PRODEX_AWR, preset_cells
 from sb3_dex.common.ddpg_family import preferred, q_values, smallest
 from sb3_dex.common.training import TrainLog
 from sb3_dex.estimators import action_distance
@@ -389,6 +389,11 @@ def test_it_is_registered_for_the_zoo_the_presets_and_the_benchmark():
     cells = preset_cells("prodex")
     assert {c.algo for c in cells} == {"prodex"} and cells[0].task in ("NeedleRegrasp-v0", "BiPegTransfer-v0")
     assert len(cells) == 30
+    candidate = preset_cells("prodex-awr")
+    assert [(c.task, c.seed) for c in candidate] == [(c.task, c.seed) for c in cells]
+    assert all(dict(c.overrides) == PRODEX_AWR for c in candidate)
+    model = make_model("prodex", ENV, n_demos=3, **PRODEX_AWR)
+    assert model.advantage_temperature == 1.0 and model.policy.act_with_target and model.policy.choose_proposal
 
 
 @pytest.mark.parametrize(("vectorize", "estimator"), [(False, {}), (False, KNN), (True, KNN)])

@@ -26,6 +26,8 @@ from sb3_dex.benchmark.report import (
     describe_cells,
     improvement_table,
     load_records,
+    other_settings,
+    other_settings_table,
     performance_profile,
     plot_curves,
     probability_of_improvement,
@@ -526,6 +528,33 @@ def test_report_shows_the_alpha_and_k_sweeps_apart_from_table_one(tmp_path):
     assert (path.parent / "results_sweeps.png").stat().st_size > 1000
 
 
+def test_report_lists_other_settings_apart_from_table_one_beside_its_runs_on_the_same_cells(tmp_path):
+    _fake_records(tmp_path, {"prodex": {"NeedleRegrasp-v0": [0.4], "BiPegTransfer-v0": [0.0]}})
+    setting = {"averaged_actor": True, "bc_kwargs": {"ema": 0.01}}
+    _fake_records(
+        tmp_path, {"prodex": {"NeedleRegrasp-v0": [0.7, 0.5, 0.9], "BiPegTransfer-v0": [0.6, 0.2, 0.8]}}, overrides=setting
+    )
+    # a Fig. 4 sweep run and a Table II run have their own sections
+    _fake_records(tmp_path, {"dex": {"NeedleRegrasp-v0": [0.3]}}, overrides={"alpha": 1.0})
+    _fake_records(tmp_path, {"dex": {"NeedleRegrasp-v0": [0.1]}}, n_demos=10)
+    records = load_records([tmp_path])
+    (entry,) = other_settings(records, reps=200)
+    assert entry["algo"] == "prodex" and entry["overrides"] == setting
+    assert entry["runs"] == {"NeedleRegrasp-v0": [0.7, 0.5, 0.9], "BiPegTransfer-v0": [0.6, 0.2, 0.8]}
+    point, low, high = entry["iqm"]
+    assert point == pytest.approx(_iqm([0.7, 0.5, 0.9, 0.6, 0.2, 0.8])) and low <= point <= high
+    same = entry["same_cells"]
+    assert same["cells"] == [["NeedleRegrasp-v0", 0], ["BiPegTransfer-v0", 0]]
+    assert same["iqm"][0] == pytest.approx(0.65) and same["table_iqm"][0] == pytest.approx(0.2)
+    text = other_settings_table([entry])
+    assert '| ProDEX | `averaged_actor=true`, `bc_kwargs={"ema": 0.01}` | 0.70 ± 0.16 (3) | 0.53 ± 0.25 (3) |' in text
+    assert "(NeedleRegrasp, BiPegTransfer, seed 0) |" in text
+    # Table I keeps the defaults
+    assert "| ProDEX | 0.40 ± 0.00 (1) | 0.00 ± 0.00 (1) |" in table_one(records, reps=50)[0]
+    path = write_report([tmp_path], tmp_path / "out" / "results", "python -m sb3_dex.benchmark report", reps=200)
+    assert "## Other settings" in path.read_text() and text in path.read_text()
+
+
 def test_published_results_are_the_report_of_the_committed_result_files():
     """docs/results.md holds exactly the tables the report makes from results/: a number edited by hand, or a result
     file committed without regenerating the report, fails here."""
@@ -538,6 +567,7 @@ def test_published_results_are_the_report_of_the_committed_result_files():
     assert shared_table(results["shared"]) in published
     assert (improvement_table(results["improvement"]) if results["improvement"] else "No DEX runs") in published
     assert (sweep_tables(results["sweeps"]) if results["sweeps"] else "No result files of the α or k sweeps") in published
+    assert not results["other_settings"] or other_settings_table(results["other_settings"]) in published
 
 
 def test_an_interrupted_cell_resumes_from_its_last_checkpoint_without_a_warning(tmp_path, monkeypatch):
