@@ -20,8 +20,6 @@ import ast
 import importlib.util
 import inspect
 import json
-import logging
-import os
 import shlex
 import sys
 from pathlib import Path
@@ -238,12 +236,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    code = main()
-    if code == 130:
-        # A worker stopped while it sent its result back can leave the pool's management thread waiting for the rest of
-        # that message, and the interpreter's exit joins that thread: an interrupted runner leaves at once instead.
-        logging.shutdown()
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(code)
-    sys.exit(code)
+    sys.exit(main())

@@ -66,7 +66,14 @@ def _runner(results: Path, algos: str, seeds: str, jobs: int, *extra: str) -> su
         *extra,
     ]
     return subprocess.Popen(
-        command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=_env(), start_new_session=True
+        command,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=_env(),
+        start_new_session=True,
+        # as from a terminal: a test run started in the background (``cmd &``) ignores SIGINT, and so would the runner
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
 
 
