@@ -167,6 +167,11 @@ def _domains(tasks: set[str]) -> dict[str, list[str]]:
     return {domain: ts for domain, ts in {**known, "Other": other}.items() if ts}
 
 
+def _mean_std(scores: Sequence[float]) -> str:
+    """A table cell: mean ± std over seeds (number of seeds), or a dash without runs."""
+    return f"{np.mean(scores):.2f} ± {np.std(scores):.2f} ({len(scores)})" if len(scores) else "–"
+
+
 def _order(algos: Iterable[str]) -> list[str]:
     rank = {name: i for i, name in enumerate(NAMES)}
     return sorted(algos, key=lambda a: (rank.get(a, len(rank)), a))
@@ -210,7 +215,7 @@ def table_one(records: Sequence[dict[str, Any]], reps: int = 20_000) -> tuple[st
             else:
                 runs = data[algo].get(what, {})
                 scores = [r["score"] for r in runs.values()]
-                cells.append(f"{np.mean(scores):.2f} ± {np.std(scores):.2f} ({len(scores)})" if scores else "–")
+                cells.append(_mean_std(scores))
         lines.append(f"| {NAMES.get(algo, algo)} | " + " | ".join(cells) + " |")
     if "dex" in algos and main_setting(records) == (100_000, 100, {}):
         paper = [f"{PAPER_DEX[what]:.2f}" if what in PAPER_DEX else "–" for _, what in columns]
@@ -233,7 +238,7 @@ def table_two(records: Sequence[dict[str, Any]]) -> str:
         cells = []
         for task in tasks:
             scores = [r["score"] for r in data.get(task, {}).values()]
-            cells.append(f"{np.mean(scores):.2f} ± {np.std(scores):.2f} ({len(scores)})" if scores else "–")
+            cells.append(_mean_std(scores))
         lines.append(f"| {n_demos} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -538,6 +543,12 @@ SWEPT = {"alpha": "α (guidance weight)", "k": "k (neighbours)"}
 SYMBOLS = {"alpha": "α", "k": "k"}
 
 
+def _is_sweep(record: dict[str, Any]) -> bool:
+    """Whether ``record`` is a DEX run that overrides only one of the Fig. 4 parameters."""
+    cell = record["cell"]
+    return cell["algo"] == "dex" and len(cell["overrides"]) == 1 and next(iter(cell["overrides"])) in SWEPT
+
+
 def sweep_scores(records: Sequence[dict[str, Any]]) -> dict[str, dict[str, dict[float, list[float]]]]:
     """scores[parameter][task][value]: DEX's final scores of the runs that override only that parameter, at Table
     I's steps and demonstrations (over seeds, in seed order)."""
@@ -545,12 +556,10 @@ def sweep_scores(records: Sequence[dict[str, Any]]) -> dict[str, dict[str, dict[
     found: dict[str, dict[str, dict[float, list[tuple[int, float]]]]] = defaultdict(lambda: defaultdict(dict))
     for record in records:
         cell = record["cell"]
-        overrides = cell["overrides"]
-        if cell["algo"] != "dex" or cell["steps"] != steps or cell["n_demos"] != n_demos or len(overrides) != 1:
+        if not _is_sweep(record) or cell["steps"] != steps or cell["n_demos"] != n_demos:
             continue
-        ((parameter, value),) = overrides.items()
-        if parameter in SWEPT:
-            found[parameter][cell["task"]].setdefault(float(value), []).append((int(cell["seed"]), record["score"]))
+        ((parameter, value),) = cell["overrides"].items()
+        found[parameter][cell["task"]].setdefault(float(value), []).append((int(cell["seed"]), record["score"]))
     return {
         parameter: {
             task: {value: [s for _, s in sorted(runs)] for value, runs in sorted(by_task[task].items())}
@@ -570,24 +579,19 @@ def sweep_tables(sweeps: dict[str, dict[str, dict[float, list[float]]]]) -> str:
             "|---" * (len(values) + 1) + "|",
         ]
         for task, runs in by_task.items():
-            cells = [f"{np.mean(runs[v]):.2f} ± {np.std(runs[v]):.2f} ({len(runs[v])})" if v in runs else "–" for v in values]
+            cells = [_mean_std(runs.get(v, [])) for v in values]
             lines.append(f"| {SHORT.get(task, task)} | " + " | ".join(cells) + " |")
         parts.append("\n".join(lines))
     return "\n\n".join(parts)
 
 
 # ------------------------------------------------------------------------------------------- other settings
-def _is_sweep(record: dict[str, Any]) -> bool:
-    cell = record["cell"]
-    return cell["algo"] == "dex" and len(cell["overrides"]) == 1 and next(iter(cell["overrides"])) in SWEPT
-
-
 def other_settings(records: Sequence[dict[str, Any]], reps: int = 20_000) -> list[dict[str, Any]]:
     """The runs at Table I's env steps and demonstrations whose method settings differ from Table I's and are not
     a Fig. 4 sweep: per method and settings, the runs per task, the IQM over them with its 95% stratified-bootstrap
     CI, and the method's Table I runs on the same (task, seed) cells for comparison."""
     steps, n_demos, overrides = main_setting(records)
-    found: dict[tuple[str, str], Selection] = {}
+    found: dict[tuple[str, str], dict[str, dict[int, dict[str, Any]]]] = {}
     for record in records:
         cell = record["cell"]
         if cell["steps"] != steps or cell["overrides"] == overrides or _is_sweep(record):
@@ -596,23 +600,23 @@ def other_settings(records: Sequence[dict[str, Any]], reps: int = 20_000) -> lis
             continue
         algo, task, seed = _key(record)
         key = (algo, json.dumps(cell["overrides"], sort_keys=True))
-        found.setdefault(key, defaultdict(lambda: defaultdict(dict)))[algo][task][seed] = record
+        found.setdefault(key, defaultdict(dict))[task][seed] = record
     table = select(records)
     settings = []
     rank = {algo: i for i, algo in enumerate(_order({algo for algo, _ in found}))}
-    for (algo, text), data in sorted(found.items(), key=lambda item: (rank[item[0][0]], item[0][1])):
-        cells = run_cells(data[algo], data[algo])
+    for (algo, text), by_task in sorted(found.items(), key=lambda item: (rank[item[0][0]], item[0][1])):
+        cells = run_cells(by_task, by_task)
         shared = cells & run_cells(table.get(algo, {}), table.get(algo, {}))
         settings.append(
             {
                 "algo": algo,
                 "overrides": json.loads(text),
-                "runs": {task: [data[algo][task][s]["score"] for s in sorted(data[algo][task])] for task in data[algo]},
-                "iqm": bootstrap_iqm(score_groups(data[algo], cells), reps),
+                "runs": {task: [runs[s]["score"] for s in sorted(runs)] for task, runs in by_task.items()},
+                "iqm": bootstrap_iqm(score_groups(by_task, cells), reps),
                 "cells": _cell_list(cells),
                 "same_cells": {
                     "cells": _cell_list(shared),
-                    "iqm": bootstrap_iqm(score_groups(data[algo], shared), reps) if shared else None,
+                    "iqm": bootstrap_iqm(score_groups(by_task, shared), reps) if shared else None,
                     "table_iqm": bootstrap_iqm(score_groups(table[algo], shared), reps) if shared else None,
                 },
             }
@@ -630,7 +634,7 @@ def other_settings_table(settings: Sequence[dict[str, Any]]) -> str:
     ]
     for entry in settings:
         runs = entry["runs"]
-        cells = [f"{np.mean(runs[t]):.2f} ± {np.std(runs[t]):.2f} ({len(runs[t])})" if t in runs else "–" for t in tasks]
+        cells = [_mean_std(runs.get(t, [])) for t in tasks]
         same = entry["same_cells"]
         versus = (
             f"{_interval_text(same['iqm'])} / {_interval_text(same['table_iqm'])} "
