@@ -164,6 +164,15 @@ def preset_cells(name: str, steps: int = 100_000) -> list[Cell]:
     return make_cells(algos, tasks, seeds, steps=steps, **extra)
 
 
+def preset_of(algo: str, overrides: dict[str, Any]) -> str | None:
+    """The named sweep that runs ``algo`` with exactly these constructor arguments and no others, if there is one
+    (e.g. ``prodex-awr``); the report names a setting by it."""
+    for name, (algos, _, _, extra) in SWEEPS.items():
+        if algo in algos and list(extra.get("overrides", [{}])) == [overrides] and overrides:
+            return name
+    return None
+
+
 def parse_tasks(text: str) -> list[str]:
     """``psm``, ``bipsm``, ``ecm``, ``all`` or comma-separated ids (groups may be mixed in)."""
     tasks: list[str] = []

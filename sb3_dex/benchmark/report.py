@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import scipy.stats
 
-from sb3_dex.benchmark.cells import BIPSM, DOMAIN_OF, ECM, PSM, load_result
+from sb3_dex.benchmark.cells import BIPSM, DOMAIN_OF, ECM, PSM, load_result, preset_of
 from sb3_dex.fileio import atomic_save, atomic_write, atomic_write_json
 
 TABLE_TASKS = ECM + PSM + BIPSM
@@ -485,6 +485,13 @@ def _interval_text(value: Sequence[float] | None) -> str:
     return f"**{value[0]:.2f}** [{value[1]:.2f}, {value[2]:.2f}]" if value else "–"
 
 
+def _where(cells: Sequence[Sequence[Any]], none: str) -> str:
+    """Cells as tasks and seeds with their count, e.g. ``NeedleRegrasp, seeds 0–2 (3 cells)``; ``none`` if empty."""
+    if not cells:
+        return none
+    return f"{describe_cells((task, seed) for task, seed in cells)} ({len(cells)} cell{'s' if len(cells) > 1 else ''})"
+
+
 def shared_table(shared: dict[str, Any]) -> str:
     """Markdown: per aggregate, the shared cells, the methods compared there, and their IQMs over those cells."""
     algos = _order({a for aggregate in shared.values() for a in aggregate["methods"]})
@@ -493,8 +500,7 @@ def shared_table(shared: dict[str, Any]) -> str:
         "|---" * (len(algos) + 3) + "|",
     ]
     for name, aggregate in shared.items():
-        cells = aggregate["cells"]
-        where = f"{describe_cells(tuple(c) for c in cells)} ({len(cells)} cells)" if cells else "none shared by all"
+        where = _where(aggregate["cells"], "none shared by all")
         methods = ", ".join(NAMES.get(a, a) for a in aggregate["methods"])
         values = [_interval_text(aggregate["iqm"].get(a)) for a in algos]
         lines.append(f"| {name} | {where} | {methods} | " + " | ".join(values) + " |")
@@ -507,8 +513,7 @@ def improvement_table(comparisons: dict[str, dict[str, Any]], reference: str = "
     lines = [f"| Comparison | Aggregate | P({ref} > X) [95% CI] | Cells |", "|---|---|---|---|"]
     for other, by_aggregate in comparisons.items():
         for name, entry in by_aggregate.items():
-            cells = entry["cells"]
-            where = f"{describe_cells(tuple(c) for c in cells)} ({len(cells)} cells)" if cells else "none shared"
+            where = _where(entry["cells"], "none shared")
             comparison = f"{ref} vs {NAMES.get(other, other)}"
             lines.append(f"| {comparison} | {name} | {_interval_text(entry['probability'])} | {where} |")
     return "\n".join(lines)
@@ -586,10 +591,29 @@ def sweep_tables(sweeps: dict[str, dict[str, dict[float, list[float]]]]) -> str:
 
 
 # ------------------------------------------------------------------------------------------- other settings
-def other_settings(records: Sequence[dict[str, Any]], reps: int = 20_000) -> list[dict[str, Any]]:
+def against_reference(
+    by_task: dict[str, dict[int, dict[str, Any]]], reference: dict[str, dict[int, dict[str, Any]]], reps: int
+) -> dict[str, dict[str, Any]]:
+    """Per aggregate of ``by_task``'s tasks (its domains, and Overall over more than one): the cells it shares with
+    the ``reference`` runs, the IQMs of both over them with 95% CIs, and P(these runs > the reference's)."""
+    out: dict[str, dict[str, Any]] = {}
+    for name, tasks in _aggregate_tasks({"runs": by_task}).items():
+        cells = run_cells(by_task, tasks) & run_cells(reference, tasks)
+        x, y = score_groups(by_task, cells), score_groups(reference, cells)
+        out[name] = {
+            "cells": _cell_list(cells),
+            "iqm": bootstrap_iqm(x, reps) if cells else None,
+            "reference_iqm": bootstrap_iqm(y, reps) if cells else None,
+            "probability": probability_of_improvement(x, y, reps) if cells else None,
+        }
+    return out
+
+
+def other_settings(records: Sequence[dict[str, Any]], reps: int = 20_000, reference: str = "dex") -> list[dict[str, Any]]:
     """The runs at Table I's env steps and demonstrations whose method settings differ from Table I's and are not
     a Fig. 4 sweep: per method and settings, the runs per task, the IQM over them with its 95% stratified-bootstrap
-    CI, and the method's Table I runs on the same (task, seed) cells for comparison."""
+    CI, the method's Table I runs on the same (task, seed) cells, and per domain the ``reference`` method's Table I
+    runs on the same cells (:func:`against_reference`)."""
     steps, n_demos, overrides = main_setting(records)
     found: dict[tuple[str, str], dict[str, dict[int, dict[str, Any]]]] = {}
     for record in records:
@@ -619,6 +643,8 @@ def other_settings(records: Sequence[dict[str, Any]], reps: int = 20_000) -> lis
                     "iqm": bootstrap_iqm(score_groups(by_task, shared), reps) if shared else None,
                     "table_iqm": bootstrap_iqm(score_groups(table[algo], shared), reps) if shared else None,
                 },
+                "reference": reference,
+                "against_reference": against_reference(by_task, table.get(reference, {}), reps),
             }
         )
     return settings
@@ -642,12 +668,39 @@ def other_settings_table(settings: Sequence[dict[str, Any]]) -> str:
             if same["cells"]
             else "no shared runs"
         )
-        text = ", ".join(f"`{name}={json.dumps(value)}`" for name, value in entry["overrides"].items())
         lines.append(
-            f"| {NAMES.get(entry['algo'], entry['algo'])} | {text} | "
+            f"| {NAMES.get(entry['algo'], entry['algo'])} | {_settings_text(entry)} | "
             + " | ".join(cells)
             + f" | {_interval_text(entry['iqm'])} | {versus} |"
         )
+    return "\n".join(lines)
+
+
+def _settings_text(entry: dict[str, Any], short: bool = False) -> str:
+    """The constructor arguments of a setting, led by the name of the preset that runs them (only that name when
+    ``short``)."""
+    preset = preset_of(entry["algo"], entry["overrides"])
+    text = ", ".join(f"`{name}={json.dumps(value)}`" for name, value in entry["overrides"].items())
+    if preset is None:
+        return text
+    return f"preset `{preset}`" if short else f"preset `{preset}`: {text}"
+
+
+def against_reference_table(settings: Sequence[dict[str, Any]]) -> str:
+    """Markdown of :func:`other_settings`' comparisons with the reference method: a row per setting and aggregate."""
+    ref = NAMES.get(settings[0]["reference"], settings[0]["reference"]) if settings else ""
+    lines = [
+        f"| Method | Settings | Aggregate | Cells | these settings | {ref} | P(these settings > {ref}) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for entry in settings:
+        for name, value in entry["against_reference"].items():
+            where = _where(value["cells"], "none shared")
+            lines.append(
+                f"| {NAMES.get(entry['algo'], entry['algo'])} | {_settings_text(entry, short=True)} | {name} | {where} | "
+                f"{_interval_text(value['iqm'])} | {_interval_text(value['reference_iqm'])} | "
+                f"{_interval_text(value['probability'])} |"
+            )
     return "\n".join(lines)
 
 
@@ -939,6 +992,12 @@ def comparison_sections(
             "and of the method's Table I runs over the (task, seed) cells both have.",
             "",
             other_settings_table(results["other_settings"]),
+            "",
+            "Each setting against DEX's Table I runs, per domain of its tasks and overall, over the (task, seed) cells "
+            "both have: the IQMs with their 95% stratified-bootstrap confidence intervals, and the probability that a "
+            "run of the setting scores higher than one of DEX on the same task (a tie counts half).",
+            "",
+            against_reference_table(results["other_settings"]),
         ]
     return lines
 

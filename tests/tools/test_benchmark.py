@@ -20,8 +20,9 @@ from small_models import TINY
 
 from sb3_dex.benchmark import Cell, make_cells, parse_seeds, parse_tasks, preset_cells
 from sb3_dex.benchmark.__main__ import _parse_setting
-from sb3_dex.benchmark.cells import Claim, result_path
+from sb3_dex.benchmark.cells import PRODEX_AWR, Claim, preset_of, result_path
 from sb3_dex.benchmark.report import (
+    against_reference_table,
     comparisons,
     describe_cells,
     improvement_table,
@@ -537,6 +538,7 @@ def test_report_shows_the_alpha_and_k_sweeps_apart_from_table_one(tmp_path):
 
 def test_report_lists_other_settings_apart_from_table_one_beside_its_runs_on_the_same_cells(tmp_path):
     _fake_records(tmp_path, {"prodex": {"NeedleRegrasp-v0": [0.4], "BiPegTransfer-v0": [0.0]}})
+    _fake_records(tmp_path, {"dex": {"NeedleRegrasp-v0": [0.3, 0.9], "BiPegTransfer-v0": [0.0, 0.0]}})
     setting = {"averaged_actor": True, "bc_kwargs": {"ema": 0.01}}
     _fake_records(
         tmp_path, {"prodex": {"NeedleRegrasp-v0": [0.7, 0.5, 0.9], "BiPegTransfer-v0": [0.6, 0.2, 0.8]}}, overrides=setting
@@ -556,10 +558,29 @@ def test_report_lists_other_settings_apart_from_table_one_beside_its_runs_on_the
     text = other_settings_table([entry])
     assert '| ProDEX | `averaged_actor=true`, `bc_kwargs={"ema": 0.01}` | 0.70 ± 0.16 (3) | 0.53 ± 0.25 (3) |' in text
     assert "(NeedleRegrasp, BiPegTransfer, seed 0) |" in text
+    # against DEX on the seeds both have: on NeedleRegrasp 0.7 and 0.5 each beat 0.3 and lose to 0.9 (P = 0.5), on
+    # BiPegTransfer 0.6 and 0.2 beat both 0.0 (P = 1)
+    (bipsm,) = entry["against_reference"].values()
+    assert bipsm["cells"] == [[task, seed] for task in ("NeedleRegrasp-v0", "BiPegTransfer-v0") for seed in (0, 1)]
+    assert bipsm["iqm"][0] == pytest.approx(_iqm([0.7, 0.5, 0.6, 0.2]))
+    assert bipsm["reference_iqm"][0] == pytest.approx(_iqm([0.3, 0.9, 0.0, 0.0]))
+    assert bipsm["probability"][0] == pytest.approx((0.5 + 1.0) / 2)
+    versus = against_reference_table([entry])
+    assert (
+        '| ProDEX | `averaged_actor=true`, `bc_kwargs={"ema": 0.01}` | Bi-PSM | NeedleRegrasp, BiPegTransfer, seeds 0, 1 (4'
+        in versus
+    )
+    assert versus.endswith(f"| **0.75** [{bipsm['probability'][1]:.2f}, {bipsm['probability'][2]:.2f}] |")
     # Table I keeps the defaults
     assert "| ProDEX | 0.40 ± 0.00 (1) | 0.00 ± 0.00 (1) |" in table_one(records, reps=50)[0]
     path = write_report([tmp_path], tmp_path / "out" / "results", "python -m sb3_dex.benchmark report", reps=200)
-    assert "## Other settings" in path.read_text() and text in path.read_text()
+    assert "## Other settings" in path.read_text() and text in path.read_text() and versus in path.read_text()
+
+
+def test_a_setting_that_a_preset_runs_is_named_by_the_preset():
+    assert preset_of("prodex", PRODEX_AWR) == "prodex-awr"
+    assert preset_of("dex", PRODEX_AWR) is None and preset_of("prodex", {}) is None
+    assert preset_of("prodex", {**PRODEX_AWR, "alpha": 1.0}) is None
 
 
 def test_published_results_are_the_report_of_the_committed_result_files():
@@ -575,6 +596,7 @@ def test_published_results_are_the_report_of_the_committed_result_files():
     assert (improvement_table(results["improvement"]) if results["improvement"] else "No DEX runs") in published
     assert (sweep_tables(results["sweeps"]) if results["sweeps"] else "No result files of the α or k sweeps") in published
     assert not results["other_settings"] or other_settings_table(results["other_settings"]) in published
+    assert not results["other_settings"] or against_reference_table(results["other_settings"]) in published
 
 
 def test_an_interrupted_cell_resumes_from_its_last_checkpoint_without_a_warning(tmp_path, monkeypatch):
