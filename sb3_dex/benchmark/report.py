@@ -597,8 +597,9 @@ def against_reference(
     """Per aggregate of ``by_task``'s tasks (its domains, and Overall over more than one): the cells it shares with
     the ``reference`` runs, the IQMs of both over them with 95% CIs, and P(these runs > the reference's)."""
     out: dict[str, dict[str, Any]] = {}
+    data = {"runs": by_task, "reference": reference}
     for name, tasks in _aggregate_tasks({"runs": by_task}).items():
-        cells = run_cells(by_task, tasks) & run_cells(reference, tasks)
+        cells = shared_cells(data, ["runs", "reference"], tasks)
         x, y = score_groups(by_task, cells), score_groups(reference, cells)
         out[name] = {
             "cells": _cell_list(cells),
