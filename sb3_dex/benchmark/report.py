@@ -11,6 +11,7 @@ made them, on which machines and when.
 
 from __future__ import annotations
 
+import inspect
 import json
 import os
 import warnings
@@ -554,10 +555,20 @@ def _is_sweep(record: dict[str, Any]) -> bool:
     return cell["algo"] == "dex" and len(cell["overrides"]) == 1 and next(iter(cell["overrides"])) in SWEPT
 
 
+def table_one_value(parameter: str) -> float:
+    """The value of a Fig. 4 parameter in DEX's Table I runs (its preset's, else the class default: α = 5, k = 5)."""
+    from sb3_dex.baselines.presets import preset
+
+    cls, kwargs = preset("dex")
+    return float(kwargs.get(parameter, inspect.signature(cls.__init__).parameters[parameter].default))
+
+
 def sweep_scores(records: Sequence[dict[str, Any]]) -> dict[str, dict[str, dict[float, list[float]]]]:
     """scores[parameter][task][value]: DEX's final scores of the runs that override only that parameter, at Table
-    I's steps and demonstrations (over seeds, in seed order)."""
-    steps, n_demos, _ = main_setting(records)
+    I's steps and demonstrations (over seeds, in seed order). A task's point at Table I's value of the parameter
+    also holds DEX's Table I runs of the seeds that no run of the sweep sets to that value explicitly: they are the
+    same setting, so a partial sweep is read against them."""
+    steps, n_demos, overrides = main_setting(records)
     found: dict[str, dict[str, dict[float, list[tuple[int, float]]]]] = defaultdict(lambda: defaultdict(dict))
     for record in records:
         cell = record["cell"]
@@ -565,6 +576,14 @@ def sweep_scores(records: Sequence[dict[str, Any]]) -> dict[str, dict[str, dict[
             continue
         ((parameter, value),) = cell["overrides"].items()
         found[parameter][cell["task"]].setdefault(float(value), []).append((int(cell["seed"]), record["score"]))
+    table_one = select(records).get("dex", {}) if not overrides else {}
+    for parameter, by_task in found.items():
+        default = table_one_value(parameter)
+        for task, by_value in by_task.items():
+            swept = {seed for seed, _ in by_value.get(default, [])}
+            runs = [(seed, run["score"]) for seed, run in table_one.get(task, {}).items() if seed not in swept]
+            if runs:
+                by_value.setdefault(default, []).extend(runs)
     return {
         parameter: {
             task: {value: [s for _, s in sorted(runs)] for value, runs in sorted(by_task[task].items())}
@@ -974,7 +993,8 @@ def comparison_sections(
     if results["sweeps"]:
         lines += [
             "DEX's success per task when one setting is changed (presets `alpha` and `k`), mean ± std over seeds "
-            "(number of seeds), at Table I's env steps and demonstrations.",
+            "(number of seeds), at Table I's env steps and demonstrations. Table I's own value "
+            f"(α = {table_one_value('alpha'):g}, k = {table_one_value('k'):g}) includes DEX's Table I runs of the task.",
             "",
             sweep_tables(results["sweeps"]),
             "",

@@ -36,6 +36,7 @@ from sb3_dex.benchmark.report import (
     shared_table,
     sweep_tables,
     table_one,
+    table_one_value,
     table_two,
     write_report,
 )
@@ -518,16 +519,22 @@ def test_report_shows_the_alpha_and_k_sweeps_apart_from_table_one(tmp_path):
     for alpha, scores in ((0.0, [0.2, 0.4]), (10.0, [0.6, 1.0])):
         _fake_records(tmp_path, {"dex": {"NeedlePick-v0": scores, "BiPegTransfer-v0": [0.0]}}, overrides={"alpha": alpha})
     _fake_records(tmp_path, {"dex": {"NeedlePick-v0": [0.5, 0.5, 0.8]}}, overrides={"k": 3})
+    # seed 1 of the sweep's own run at Table I's alpha takes the place of Table I's seed 1 (0.7), not beside it
+    _fake_records(tmp_path, {"dex": {"NeedlePick-v0": [0.1]}}, overrides={"alpha": 5.0}, seeds=[1])
     records = load_records([tmp_path])
     sweeps = comparisons(records, reps=50)["sweeps"]
+    assert table_one_value("alpha") == 5.0 and table_one_value("k") == 5.0
     assert sweeps == {
-        "alpha": {"NeedlePick-v0": {0.0: [0.2, 0.4], 10.0: [0.6, 1.0]}, "BiPegTransfer-v0": {0.0: [0.0], 10.0: [0.0]}},
-        "k": {"NeedlePick-v0": {3.0: [0.5, 0.5, 0.8]}},
+        "alpha": {
+            "NeedlePick-v0": {0.0: [0.2, 0.4], 5.0: [0.9, 0.1], 10.0: [0.6, 1.0]},
+            "BiPegTransfer-v0": {0.0: [0.0], 10.0: [0.0]},
+        },
+        "k": {"NeedlePick-v0": {3.0: [0.5, 0.5, 0.8], 5.0: [0.9, 0.7]}},
     }
     text = sweep_tables(sweeps)
-    assert "| NeedlePick | 0.30 ± 0.10 (2) | 0.80 ± 0.20 (2) |" in text
-    assert "| BiPegTransfer | 0.00 ± 0.00 (1) | 0.00 ± 0.00 (1) |" in text
-    assert f"| NeedlePick | {np.mean([0.5, 0.5, 0.8]):.2f} ± {np.std([0.5, 0.5, 0.8]):.2f} (3) |" in text
+    assert "| NeedlePick | 0.30 ± 0.10 (2) | 0.50 ± 0.40 (2) | 0.80 ± 0.20 (2) |" in text
+    assert "| BiPegTransfer | 0.00 ± 0.00 (1) | – | 0.00 ± 0.00 (1) |" in text
+    assert f"| NeedlePick | {np.mean([0.5, 0.5, 0.8]):.2f} ± {np.std([0.5, 0.5, 0.8]):.2f} (3) | 0.80 ± 0.10 (2) |" in text
     # Table I keeps the paper's setting only
     assert select(records)["dex"].keys() == {"NeedlePick-v0"} and len(select(records)["dex"]["NeedlePick-v0"]) == 2
     assert "| DEX | 0.80 ± 0.10 (2) |" in table_one(records, reps=50)[0]
