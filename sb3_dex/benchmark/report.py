@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 import scipy.stats
 
+from sb3_dex.baselines.presets import preset
 from sb3_dex.benchmark.cells import BIPSM, DOMAIN_OF, ECM, PSM, load_result, preset_of
 from sb3_dex.fileio import atomic_save, atomic_write, atomic_write_json
 
@@ -557,8 +558,6 @@ def _is_sweep(record: dict[str, Any]) -> bool:
 
 def table_one_value(parameter: str) -> float:
     """The value of a Fig. 4 parameter in DEX's Table I runs (its preset's, else the class default: α = 5, k = 5)."""
-    from sb3_dex.baselines.presets import preset
-
     cls, kwargs = preset("dex")
     return float(kwargs.get(parameter, inspect.signature(cls.__init__).parameters[parameter].default))
 
