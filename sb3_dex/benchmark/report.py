@@ -1,4 +1,4 @@
-"""Aggregating result files: per-task mean ± std, IQM with 95% stratified-bootstrap CIs (rliable), tables, plots.
+"""Aggregating result files: per-task mean ± std, IQM with 95% stratified-bootstrap CIs (as rliable), tables, plots.
 
 Beside Table I (each method aggregated over its own runs) the report compares the methods on the runs they share,
 so that results of partial shards can be compared: IQMs over the (task, seed) cells all compared methods have, the
@@ -14,14 +14,12 @@ from __future__ import annotations
 import inspect
 import json
 import os
-import warnings
 from collections import defaultdict
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import scipy.stats
 
 from sb3_dex.baselines.presets import preset
 from sb3_dex.benchmark.cells import BIPSM, DOMAIN_OF, ECM, PSM, load_result, preset_of
@@ -146,22 +144,6 @@ def score_matrix(by_task: dict[str, dict[int, dict[str, Any]]], tasks: Sequence[
     return np.array([[by_task[task][seed]["score"] for task in tasks] for seed in seeds], dtype=float)
 
 
-def iqm_with_ci(matrices: dict[str, np.ndarray], reps: int = 20_000, seed: int = 0) -> dict[str, tuple[float, float, float]]:
-    """IQM and its 95% stratified-bootstrap confidence interval per algorithm (rliable)."""
-    from rliable import library as rly
-    from rliable import metrics
-
-    if not matrices:
-        return {}
-    with warnings.catch_warnings():
-        # rliable hands its RandomState to arch, which announces a change of default users cannot act on
-        warnings.filterwarnings("ignore", message="random_state is deprecated", category=FutureWarning)
-        point, interval = rly.get_interval_estimates(
-            matrices, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=reps, random_state=np.random.RandomState(seed)
-        )
-    return {algo: (float(point[algo][0]), float(interval[algo][0, 0]), float(interval[algo][1, 0])) for algo in matrices}
-
-
 def _domains(tasks: set[str]) -> dict[str, list[str]]:
     """The paper's domains in its column order, then any other task under "Other"."""
     known = {domain: [t for t in domain_tasks if t in tasks] for domain, domain_tasks in DOMAINS.items()}
@@ -249,8 +231,9 @@ def table_two(records: Sequence[dict[str, Any]]) -> str:
 # Table I's IQM columns aggregate each method over its own runs, so while the shards are incomplete two methods
 # may be aggregated over different tasks and seeds. The parts below compare methods only on the (task, seed)
 # cells they all have. Those cells need not form a runs x tasks rectangle (a task may have more shared seeds than
-# another), which rliable's matrix-based bootstrap cannot take, so the stratified bootstrap is done here directly:
-# in each replication every task's runs are resampled with replacement within that task, as rliable does.
+# another), which rliable's matrix-based bootstrap cannot take, so the stratified bootstrap is done here directly
+# (Table I's intervals use it too): in each replication every task's runs are resampled with replacement within
+# that task, as rliable does.
 
 #: records[algo][task][seed], as :func:`select` returns them
 Selection = dict[str, dict[str, dict[int, dict[str, Any]]]]
@@ -359,14 +342,28 @@ def _interval(point: float, replicates: np.ndarray) -> Interval:
 
 
 def iqm(scores: np.ndarray) -> np.ndarray:
-    """Interquartile mean along the last axis (rliable's ``aggregate_iqm``: the mean of the middle 50%)."""
-    return scipy.stats.trim_mean(scores, proportiontocut=0.25, axis=-1)
+    """Interquartile mean along the last axis (rliable's ``aggregate_iqm``: the mean of the middle 50%).
+
+    The kept values are summed in sorted order, so that the same scores in any order give the same last bit (a
+    mean of exactly 0.925 must not print as 0.92 for one order of the runs and 0.93 for another)."""
+    ordered = np.sort(scores, axis=-1)
+    cut = ordered.shape[-1] // 4
+    return ordered[..., cut : ordered.shape[-1] - cut].mean(axis=-1)
 
 
 def bootstrap_iqm(groups: Sequence[np.ndarray], reps: int, seed: int = BOOTSTRAP_SEED) -> Interval:
     """IQM over all runs x tasks of ``groups`` and its 95% stratified-bootstrap CI."""
     pooled = np.concatenate(stratified_resamples(groups, reps, np.random.default_rng(seed)), axis=1)
     return _interval(float(iqm(np.concatenate(groups))), iqm(pooled))
+
+
+def iqm_with_ci(matrices: dict[str, np.ndarray], reps: int = 20_000) -> dict[str, Interval]:
+    """IQM and its 95% stratified-bootstrap confidence interval per algorithm, from ``(runs, tasks)`` matrices.
+
+    Each method is bootstrapped with a generator seeded with :data:`BOOTSTRAP_SEED`, so the same scores give the
+    same interval every time (rliable 1.2 on arch 7 draws its resamples unseeded, whatever ``random_state`` it is
+    given)."""
+    return {algo: bootstrap_iqm(list(matrix.T), reps) for algo, matrix in matrices.items()}
 
 
 def probability_of_improvement(
@@ -1060,7 +1057,8 @@ def write_report(folders: Sequence[Path], out: Path, command: str, reps: int = 2
         f"- Protocol: success rate at the last step of {episodes} deterministic evaluation episodes of a separate env, "
         "after the stated number of env steps (ActiveTrack: mean reward per step). Cells show mean ± std over seeds "
         "(number of seeds); IQM columns show the interquartile mean over runs × tasks (the seeds that every task of the "
-        f"domain has) with its 95% stratified-bootstrap confidence interval (rliable, {reps} replications).",
+        f"domain has) with its 95% stratified-bootstrap confidence interval ({reps} replications, each resampling the "
+        "runs within every task, as rliable does).",
         "",
         f"## Table I: success after {setting[0]} env steps, {setting[1]} demonstrations"
         + (f", settings {setting[2]}" if setting[2] else ""),

@@ -26,6 +26,8 @@ from sb3_dex.benchmark.report import (
     comparisons,
     describe_cells,
     improvement_table,
+    iqm,
+    iqm_with_ci,
     load_records,
     other_settings,
     other_settings_table,
@@ -588,6 +590,39 @@ def test_a_setting_that_a_preset_runs_is_named_by_the_preset():
     assert preset_of("prodex", PRODEX_AWR) == "prodex-awr"
     assert preset_of("dex", PRODEX_AWR) is None and preset_of("prodex", {}) is None
     assert preset_of("prodex", {**PRODEX_AWR, "alpha": 1.0}) is None
+
+
+def test_table_one_intervals_agree_with_rliable():
+    """Table I's IQM intervals come from the report's own stratified bootstrap; rliable's, on the same matrices,
+    agree with them up to the bootstrap's sampling error."""
+    from rliable import library as rly
+    from rliable import metrics
+
+    rng = np.random.default_rng(2)
+    matrices = {"dex": rng.uniform(0.3, 1.0, size=(5, 4)).round(2), "td3": rng.uniform(0.0, 0.6, size=(5, 4)).round(2)}
+    ours = iqm_with_ci(matrices, reps=20_000)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", category=FutureWarning)
+        point, interval = rly.get_interval_estimates(
+            matrices, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=20_000, random_state=np.random.RandomState(0)
+        )
+    for algo, matrix in matrices.items():
+        assert ours[algo][0] == pytest.approx(point[algo][0]) == pytest.approx(_iqm(list(matrix.ravel())))
+        assert ours[algo][1:] == pytest.approx(tuple(interval[algo][:, 0]), abs=0.02)
+
+
+def test_table_one_is_the_same_each_time_it_is_made(tmp_path):
+    """The intervals are seeded (rliable with arch 7 draws its resamples unseeded, whatever ``random_state`` it is
+    given): the same files give the same digits, which the published-results check below relies on."""
+    _partial_shards(tmp_path)
+    records = load_records([tmp_path])
+    matrices = {"dex": np.random.default_rng(3).uniform(size=(3, 4))}
+    assert iqm_with_ci(matrices, reps=50) == iqm_with_ci(matrices, reps=50)
+    assert table_one(records, reps=50) == table_one(records, reps=50)
+    # a mean of exactly 0.925 (DDPGBC's PSM runs): every order of the runs must round the same way
+    runs = np.array([1.0, 0.85, 0.9, 0.75, 1.0, 1.0, 0.95, 0.15, 1.0, 0.85, 1.0, 0.55])
+    orders = np.random.default_rng(0).permuted(np.tile(runs, (200, 1)), axis=1)
+    assert len({float(value) for value in iqm(orders)}) == 1
 
 
 def test_published_results_are_the_report_of_the_committed_result_files():
