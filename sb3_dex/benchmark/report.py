@@ -243,6 +243,8 @@ RunCell = tuple[str, int]
 Interval = tuple[float, float, float]
 #: seed of every bootstrap, so that the report is the same each time it is made from the same files
 BOOTSTRAP_SEED = 0
+#: the seeds by whose runs :func:`compared_methods` chooses the methods an aggregate compares: Table I's first three
+COMPARED_SEEDS = frozenset({0, 1, 2})
 #: thresholds of the performance profiles
 TAUS = np.linspace(0.0, 1.0, 101)
 
@@ -253,8 +255,14 @@ def run_cells(by_task: dict[str, dict[int, dict[str, Any]]], tasks: Iterable[str
 
 
 def compared_methods(data: Selection, tasks: Sequence[str]) -> list[str]:
-    """The methods with at least one run on ``tasks``, in the report's order."""
-    return _order(a for a in data if run_cells(data[a], tasks))
+    """The methods with the most runs on ``tasks`` at :data:`COMPARED_SEEDS`, in the report's order.
+
+    A method whose shard is still running (one task done, or one seed) is left out rather than compared on the few
+    cells it has, which would narrow every other method's aggregate to those cells; seeds beyond Table I's first
+    three do not count, so that a method with shard (d)'s seeds does not push out those without them yet."""
+    counts = {a: sum(seed in COMPARED_SEEDS for _, seed in run_cells(data[a], tasks)) for a in data}
+    most = max(counts.values(), default=0)
+    return _order(a for a, count in counts.items() if most and count == most)
 
 
 def shared_cells(data: Selection, algos: Sequence[str], tasks: Sequence[str]) -> set[RunCell]:
@@ -404,8 +412,8 @@ def _aggregate_tasks(data: Selection) -> dict[str, list[str]]:
 
 
 def shared_aggregates(data: Selection, reps: int) -> dict[str, Any]:
-    """Per aggregate: the methods compared (those with a run there), the cells they all share, and each method's
-    IQM with its CI over exactly those cells."""
+    """Per aggregate: the methods compared (see :func:`compared_methods`), the cells they all share, and each
+    method's IQM with its CI over exactly those cells."""
     out: dict[str, Any] = {}
     for name, tasks in _aggregate_tasks(data).items():
         algos = compared_methods(data, tasks)
@@ -941,9 +949,12 @@ def comparison_sections(
         "## Aggregates over shared runs",
         "",
         "The IQM columns of Table I aggregate each method over its own runs. Here every aggregate is over exactly the "
-        "(task, seed) cells on which all the methods compared there (those of Table I with a run on its tasks) have a "
-        "run, so the methods are compared on the same runs: IQM over those runs × tasks with its 95% "
-        f"stratified-bootstrap confidence interval (runs resampled within each task, {reps} replications).",
+        "(task, seed) cells on which all the methods compared there have a run, so the methods are compared on the "
+        "same runs: IQM over those runs × tasks with its 95% stratified-bootstrap confidence interval (runs resampled "
+        f"within each task, {reps} replications). An aggregate compares the methods of Table I with the most runs on "
+        "its tasks at seeds 0–2; a method with fewer (its shard still running) is left out of the row rather than "
+        "narrowing it to the few cells it has, and is compared with DEX in the next section over the cells the two "
+        "share.",
         "",
         shared_table(results["shared"]),
     ]
@@ -1084,6 +1095,7 @@ def write_report(folders: Sequence[Path], out: Path, command: str, reps: int = 2
 __all__ = [
     "DOMAIN_OF",
     "PAPER_DEX",
+    "compared_methods",
     "comparisons",
     "describe_cells",
     "load_records",

@@ -23,6 +23,7 @@ from sb3_dex.benchmark.__main__ import _parse_setting
 from sb3_dex.benchmark.cells import PRODEX_AWR, Claim, preset_of, result_path
 from sb3_dex.benchmark.report import (
     against_reference_table,
+    compared_methods,
     comparisons,
     describe_cells,
     improvement_table,
@@ -393,12 +394,13 @@ def _partial_shards(folder: Path) -> dict[str, dict[str, list[float]]]:
 
 
 def test_report_aggregates_over_the_runs_all_compared_methods_share(tmp_path):
-    """A method with no run in a domain is not compared there; the others are aggregated over the same cells."""
+    """Each aggregate compares the methods with the most runs on its tasks, over the cells they all have: TD3+HER
+    (9 of DEX's 12 PSM cells) and VINN (one cell) are left out of PSM rather than narrowing DEX's cells to theirs."""
     scores = _partial_shards(tmp_path)
     results = comparisons(load_records([tmp_path]), reps=200)
     shared = results["shared"]
-    assert shared["PSM"]["methods"] == ["dex", "td3", "vinn"]
-    assert shared["PSM"]["cells"] == [["NeedleReach-v0", 0]]  # VINN's one run narrows PSM to one cell
+    assert shared["PSM"]["methods"] == ["dex"]
+    assert shared["PSM"]["cells"] == [[t, s] for t in PSM_TASKS for s in range(3)]
     assert shared["Bi-PSM"]["methods"] == ["dex", "ddpgbc"]
     assert shared["Bi-PSM"]["cells"] == [[t, s] for t in BIPSM_TASKS for s in range(3)]
     bipsm = [scores["dex"][t][s] for t in BIPSM_TASKS for s in range(3)]
@@ -407,14 +409,29 @@ def test_report_aggregates_over_the_runs_all_compared_methods_share(tmp_path):
     assert shared["Bi-PSM"]["iqm"]["ddpgbc"][0] == pytest.approx(
         _iqm([scores["ddpgbc"][t][s] for t in BIPSM_TASKS for s in range(3)])
     )
-    assert shared["PSM"]["iqm"]["vinn"] == pytest.approx((0.75, 0.75, 0.75))
-    # TD3+HER has no Bi-PSM run and DDPGBC no PSM run: no cell is shared by all four over both domains
-    assert shared["Overall"]["cells"] == [] and shared["Overall"]["iqm"] == {}
+    assert shared["Overall"]["methods"] == ["dex"] and len(shared["Overall"]["cells"]) == 18
 
     table = shared_table(shared)
     assert "| Bi-PSM | NeedleRegrasp, BiPegTransfer, seeds 0–2 (6 cells) | DEX, DDPGBC | " in table
     assert f"**{_iqm(bipsm):.2f}**" in table.splitlines()[3]
-    assert "| Overall | none shared by all | DEX, DDPGBC, TD3+HER, VINN | – | – | – | – |" in table
+    assert "| PSM | NeedleReach…PegTransfer, seeds 0–2 (12 cells) | DEX | " in table
+    # the methods left out of an aggregate are still compared with DEX over the cells the two share
+    assert results["improvement"]["td3"]["PSM"]["probability"] is not None
+
+
+def test_shared_aggregates_choose_methods_by_their_runs_at_the_first_three_seeds(tmp_path):
+    """A method with seeds 3-4 besides 0-2 does not push out those with 0-2 only (its extra seeds are not shared);
+    one missing cell, or one task of four, leaves a method out."""
+    full = {t: [0.5, 0.75, 1.0] for t in PSM_TASKS}
+    bc = {t: [0.25, 0.5, 0.75] if t != "PegTransfer-v0" else [0.25, 0.5] for t in PSM_TASKS}
+    _fake_records(tmp_path, {"dex": full, "td3": {t: [0.0, 0.25, 0.5] for t in PSM_TASKS}, "bc": bc})
+    _fake_records(tmp_path, {"dex": {"NeedleReach-v0": [1.0, 1.0]}}, seeds=[3, 4])
+    _fake_records(tmp_path, {"ddpg": {"NeedleReach-v0": [1.0]}})
+    shared = comparisons(load_records([tmp_path]), reps=100)["shared"]
+    assert shared["PSM"]["methods"] == ["dex", "td3"]
+    assert shared["PSM"]["cells"] == [[t, s] for t in PSM_TASKS for s in range(3)]
+    assert shared["PSM"]["iqm"]["td3"][0] == pytest.approx(_iqm([0.0, 0.25, 0.5] * 4))
+    assert compared_methods(select(load_records([tmp_path])), ["NeedleReach-v0"]) == ["dex", "td3", "bc"]
 
 
 def test_cells_are_described_as_task_spans_and_seed_ranges():
@@ -480,7 +497,7 @@ def test_performance_profiles_are_the_fraction_of_runs_above_each_threshold(tmp_
     scores = _partial_shards(tmp_path)
     results = comparisons(load_records([tmp_path]), reps=100)
     bipsm = results["profiles"]["Bi-PSM"]
-    assert set(bipsm) == {"dex", "ddpgbc"} and "Overall" not in results["profiles"]
+    assert set(bipsm) == {"dex", "ddpgbc"} and set(results["profiles"]["Overall"]) == {"dex"}
     values = np.array([scores["ddpgbc"][t][s] for t in BIPSM_TASKS for s in range(3)])
     assert bipsm["ddpgbc"]["profile"] == pytest.approx([np.mean(values > tau) for tau in taus])
 
