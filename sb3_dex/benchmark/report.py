@@ -952,7 +952,8 @@ def comparison_sections(
         "(task, seed) cells on which all the methods compared there have a run, so the methods are compared on the "
         "same runs: IQM over those runs × tasks with its 95% stratified-bootstrap confidence interval (runs resampled "
         f"within each task, {reps} replications). An aggregate compares the methods of Table I with the most runs on "
-        "its tasks at seeds 0–2; a method with fewer (its shard still running) is left out of the row rather than "
+        f"its tasks at {_seeds_text(COMPARED_SEEDS)}; a method with fewer (its shard still running) is left out of the "
+        "row rather than "
         "narrowing it to the few cells it has, and is compared with DEX in the next section over the cells the two "
         "share.",
         "",
