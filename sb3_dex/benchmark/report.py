@@ -514,6 +514,34 @@ def shared_table(shared: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def apart_from(shared: dict[str, Any], reference: str = "dex") -> dict[str, dict[str, list[str]]]:
+    """Per aggregate of :func:`shared_aggregates` that compares ``reference``: the methods whose 95% interval lies
+    wholly below or wholly above the reference's (intervals that touch overlap), in the report's order."""
+    out: dict[str, dict[str, list[str]]] = {}
+    for name, aggregate in shared.items():
+        iqms = aggregate["iqm"]
+        if reference not in iqms:
+            continue
+        _, low, high = iqms[reference]
+        others = [a for a in aggregate["methods"] if a != reference]
+        out[name] = {
+            "below": [a for a in others if iqms[a][2] < low],
+            "above": [a for a in others if iqms[a][1] > high],
+        }
+    return out
+
+
+def apart_text(apart: dict[str, dict[str, list[str]]], reference: str = "dex") -> str:
+    """A list with one line per aggregate naming the methods whose intervals are apart from the reference's."""
+    if not apart:
+        return ""
+    lines = [f"Methods whose 95% interval is apart from {NAMES.get(reference, reference)}'s (the two do not overlap):", ""]
+    for name, sides in apart.items():
+        named = [f"{side} {', '.join(NAMES.get(a, a) for a in methods)}" for side, methods in sides.items() if methods]
+        lines.append(f"- {name}: {'; '.join(named) if named else 'none'}")
+    return "\n".join(lines)
+
+
 def improvement_table(comparisons: dict[str, dict[str, Any]], reference: str = "dex") -> str:
     """Markdown: P(reference > X) per method and aggregate, with the cells it is computed over."""
     ref = NAMES.get(reference, reference)
@@ -959,6 +987,9 @@ def comparison_sections(
         "",
         shared_table(results["shared"]),
     ]
+    apart = apart_text(apart_from(results["shared"]))
+    if apart:
+        lines += ["", apart]
     if results["profiles"]:
         lines += [
             "",
@@ -1096,6 +1127,8 @@ def write_report(folders: Sequence[Path], out: Path, command: str, reps: int = 2
 __all__ = [
     "DOMAIN_OF",
     "PAPER_DEX",
+    "apart_from",
+    "apart_text",
     "compared_methods",
     "comparisons",
     "describe_cells",

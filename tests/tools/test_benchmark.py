@@ -23,6 +23,8 @@ from sb3_dex.benchmark.__main__ import _parse_setting
 from sb3_dex.benchmark.cells import PRODEX_AWR, Claim, preset_of, result_path
 from sb3_dex.benchmark.report import (
     against_reference_table,
+    apart_from,
+    apart_text,
     compared_methods,
     comparisons,
     describe_cells,
@@ -434,6 +436,25 @@ def test_shared_aggregates_choose_methods_by_their_runs_at_the_first_three_seeds
     assert compared_methods(select(load_records([tmp_path])), ["NeedleReach-v0"]) == ["dex", "td3", "bc"]
 
 
+def test_the_report_names_the_methods_whose_intervals_are_apart_from_dex(tmp_path):
+    """Per shared aggregate, a method is below or above DEX only when the two intervals do not overlap."""
+    _fake_records(
+        tmp_path,
+        {
+            "dex": {t: [0.5, 0.55, 0.6] for t in PSM_TASKS},
+            "td3": {t: [0.0, 0.05, 0.1] for t in PSM_TASKS},
+            "bc": {t: [0.9, 0.95, 1.0] for t in PSM_TASKS},
+            "ddpgbc": {t: [0.45, 0.55, 0.65] for t in PSM_TASKS},
+        },
+    )
+    write_report([tmp_path], tmp_path / "results", command="report", reps=200)
+    results = comparisons(load_records([tmp_path]), reps=200)
+    assert apart_from(results["shared"]) == {"PSM": {"below": ["td3"], "above": ["bc"]}}
+    published = (tmp_path / "results.md").read_text()
+    assert "- PSM: below TD3+HER; above BC\n" in published
+    assert "DDPGBC" not in published.split("apart from DEX's")[1].split("##")[0]
+
+
 def test_cells_are_described_as_task_spans_and_seed_ranges():
     tasks = PSM_TASKS + BIPSM_TASKS
     assert describe_cells((t, s) for t in tasks for s in range(3)) == "NeedleReach…BiPegTransfer, seeds 0–2"
@@ -652,6 +673,7 @@ def test_published_results_are_the_report_of_the_committed_result_files():
     assert table in published
     results = comparisons(records)
     assert shared_table(results["shared"]) in published
+    assert apart_text(apart_from(results["shared"])) in published
     assert (improvement_table(results["improvement"]) if results["improvement"] else "No DEX runs") in published
     assert (sweep_tables(results["sweeps"]) if results["sweeps"] else "No result files of the α or k sweeps") in published
     assert not results["other_settings"] or other_settings_table(results["other_settings"]) in published
