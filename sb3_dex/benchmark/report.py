@@ -981,9 +981,8 @@ def comparison_sections(
         "same runs: IQM over those runs × tasks with its 95% stratified-bootstrap confidence interval (runs resampled "
         f"within each task, {reps} replications). An aggregate compares the methods of Table I with the most runs on "
         f"its tasks at {_seeds_text(COMPARED_SEEDS)}; a method with fewer (its shard still running) is left out of the "
-        "row rather than "
-        "narrowing it to the few cells it has, and is compared with DEX in the next section over the cells the two "
-        "share.",
+        "row rather than narrowing it to the few cells it has, and is compared with DEX in the next section over the "
+        "cells the two share.",
         "",
         shared_table(results["shared"]),
     ]

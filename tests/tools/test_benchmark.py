@@ -448,8 +448,8 @@ def test_the_report_names_the_methods_whose_intervals_are_apart_from_dex(tmp_pat
         },
     )
     write_report([tmp_path], tmp_path / "results", command="report", reps=200)
-    results = comparisons(load_records([tmp_path]), reps=200)
-    assert apart_from(results["shared"]) == {"PSM": {"below": ["td3"], "above": ["bc"]}}
+    shared = json.loads((tmp_path / "results_aggregates.json").read_text())["shared"]
+    assert apart_from(shared) == {"PSM": {"below": ["td3"], "above": ["bc"]}}
     published = (tmp_path / "results.md").read_text()
     assert "- PSM: below TD3+HER; above BC\n" in published
     assert "DDPGBC" not in published.split("apart from DEX's")[1].split("##")[0]
