@@ -14,10 +14,10 @@ SB3 buffers with a second, separate *demonstration store* (a buffer of the same 
   drawn (the reference's ``her_seq`` sampler). With ``next_actions=False`` it draws from every demo transition
   (the reference's ``her`` sampler, used by DDPGBC, CoL, SQIL, AWAC and AMP).
 * ``demo_transitions()`` returns the demos with their original goals, e.g. as a kNN support or a BC data set.
-* ``sample_minibatches()`` / ``sample_demo_minibatches()`` draw every minibatch of one ``train()`` call in one go:
-  minibatch ``i`` (rows ``[i·B, (i+1)·B)``) has exactly the distribution of one ``sample()`` / ``sample_demos()``
-  call, but the index draws, HER relabelling and ``compute_reward`` run once for all of them.
-  :func:`sample_minibatches` does the same for SB3's own buffers.
+* ``sample_minibatches()`` / ``sample_agent_minibatches()`` / ``sample_demo_minibatches()`` draw every minibatch of
+  one ``train()`` call in one go: minibatch ``i`` (rows ``[i·B, (i+1)·B)``) has exactly the distribution of one
+  ``sample()`` / ``sample_agent()`` / ``sample_demos()`` call, but the index draws, HER relabelling and
+  ``compute_reward`` run once for all of them. :func:`sample_minibatches` does the same for SB3's own buffers.
 
 Observations are stored raw and normalised at sample time exactly like agent data (VecNormalize, if any).
 The store is pickled with the buffer, so ``save_replay_buffer``/``load_replay_buffer`` keep the demos.
@@ -85,6 +85,13 @@ def take_rows(samples: AnySamples, rows: th.Tensor | slice) -> AnySamples:
         else:
             fields[name] = value[rows]
     return type(samples)(**fields)
+
+
+def minibatch_rows(stacked: Any, n_batches: int, index: int) -> Any:
+    """Minibatch ``index`` of ``n_batches`` stacked along the rows (a sample batch or a tensor): its ``index``-th slice."""
+    rows = len(stacked.actions if hasattr(stacked, "actions") else stacked) // n_batches
+    piece = slice(index * rows, (index + 1) * rows)
+    return take_rows(stacked, piece) if hasattr(stacked, "actions") else stacked[piece]
 
 
 class Part(NamedTuple):
@@ -326,6 +333,11 @@ class _DemoStoreMixin:
         if n_demo.sum():
             parts += self._store_parts(np.arange(self.n_demo_transitions), n_demo, env)
         return assemble_minibatches(parts, batch_size)
+
+    def sample_agent_minibatches(self, n_batches: int, batch_size: int, env: VecNormalize | None = None) -> Samples:
+        """``n_batches`` minibatches of agent transitions only, drawn in one go: minibatch ``i`` is distributed as one
+        ``sample_agent(batch_size)``."""
+        return assemble_minibatches(self._agent_parts(np.full(n_batches, batch_size), env), batch_size)
 
     def sample_demo_minibatches(
         self, n_batches: int, batch_size: int, env: VecNormalize | None = None, next_actions: bool = True

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from typing import Any
 
 import torch as th
@@ -14,6 +13,7 @@ from torch import nn
 
 from sb3_dex.baselines.sac import NormalizedSAC
 from sb3_dex.common.demo_learning import DemoLearningMixin, DemoSource
+from sb3_dex.common.off_policy import UpdateLoop
 from sb3_dex.common.policies import NormalizedSACPolicy
 from sb3_dex.common.training import TrainLog, optimize
 
@@ -104,6 +104,7 @@ class AMP(DemoLearningMixin, NormalizedSAC):
     :param sde_sample_freq: resample the gSDE noise every ``sde_sample_freq`` steps (-1: once per rollout)
     :param use_sde_at_warmup: use gSDE instead of uniform actions during warm-up
     :param action_l2: weight of the actor's action penalty ``mean(a²)`` (reference: 1)
+    :param update_loop: ``"fast"`` or ``"reference"`` (see :class:`~sb3_dex.baselines.NormalizedSAC`)
     :param reward_mix: weight of the discriminator reward in [0, 1]: 0 is the environment reward only (the reference's
         behaviour), 1 the discriminator reward only (pure imitation), 0.5 the paper's equal task/style weights
     :param disc_gradient_steps: discriminator steps per ``train`` call (reference: 20 per 50-step episode)
@@ -152,6 +153,7 @@ class AMP(DemoLearningMixin, NormalizedSAC):
         sde_sample_freq: int = -1,
         use_sde_at_warmup: bool = False,
         action_l2: float = 1.0,
+        update_loop: UpdateLoop = "fast",
         reward_mix: float = 0.5,
         disc_gradient_steps: int = 20,
         disc_net_arch: list[int] | tuple[int, ...] = (256, 256),
@@ -194,6 +196,7 @@ class AMP(DemoLearningMixin, NormalizedSAC):
             sde_sample_freq=sde_sample_freq,
             use_sde_at_warmup=use_sde_at_warmup,
             action_l2=action_l2,
+            update_loop=update_loop,
             demo_batch_size=demo_batch_size,
             demonstrations=demonstrations,
             n_demos=n_demos,
@@ -230,25 +233,27 @@ class AMP(DemoLearningMixin, NormalizedSAC):
         # the discriminator sees states in the normalised space the SAC updates will use
         self._update_normalizer()
         log = TrainLog()
-        for _ in range(self.disc_gradient_steps):
-            demo = self._sample_demo_batch()
-            agent = self.replay_buffer.sample_agent(self.demo_batch_size, self._vec_normalize_env)  # type: ignore[union-attr]
-            with th.no_grad():
-                expert_states, policy_states = self.policy.state(demo.observations), self.policy.state(agent.observations)
-            log.add(**self.discriminator.train_step(expert_states, policy_states))
+        for demo, agent in self._minibatches(self.disc_gradient_steps, self._discriminator_batches):
+            log.add(**self.discriminator.train_step(demo.observations, agent.observations))
         log.record(self.logger)
         super().train(gradient_steps, batch_size)
 
-    def _rounds(self, batch_size: int, log: TrainLog) -> Iterator[tuple[Any, th.Tensor]]:
-        """The replay batch, learning from the mix of its rewards and the discriminator's."""
-        replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+    def _discriminator_batches(self, n_batches: int) -> list[Any]:
+        """The expert (demo) and policy (agent) states of ``n_batches`` discriminator steps, stacked along the rows."""
+        return [
+            self._sample_demos(n_batches, self.demo_batch_size, next_actions=False),
+            self._sample_agent(n_batches, self.demo_batch_size),
+        ]
+
+    def _rounds(self, n_batches: int, batch_size: int, log: TrainLog) -> list[Any]:
+        """The replay batch, learning from the mix of its rewards and the discriminator's (which the SAC steps of a
+        ``train()`` call leave unchanged, so it scores all their batches at once)."""
+        replay = self._as_states(self._sample_replay(n_batches, batch_size))
         if self.reward_mix == 0:
-            yield replay_data, replay_data.rewards
-            return
-        with th.no_grad():
-            style = self.discriminator.reward(self.policy.state(replay_data.next_observations))
-        log.add(style_reward=style.mean().item())
-        yield replay_data, (1 - self.reward_mix) * replay_data.rewards + self.reward_mix * style
+            return [replay]
+        style = self.discriminator.reward(replay.next_observations)
+        log.add(style_reward=style.mean())
+        return [replay._replace(rewards=(1 - self.reward_mix) * replay.rewards + self.reward_mix * style)]
 
     # ------------------------------------------------------------------------------------------ save/load
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:

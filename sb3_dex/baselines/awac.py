@@ -7,10 +7,12 @@ from typing import Any
 import torch as th
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.noise import ActionNoise
-from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, PyTorchObs, Schedule
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 
 from sb3_dex.baselines.sac import NormalizedSAC
+from sb3_dex.common.critics import q_values, smallest
 from sb3_dex.common.demo_learning import DemoLearningMixin, DemoSource
+from sb3_dex.common.off_policy import UpdateLoop
 from sb3_dex.common.policies import NormalizedSACPolicy
 from sb3_dex.common.training import TrainLog, optimize
 
@@ -54,6 +56,7 @@ class AWAC(DemoLearningMixin, NormalizedSAC):
     :param target_update_interval: update the target critics every ``target_update_interval`` gradient steps
     :param temperature: the advantage temperature λ (reference: 1)
     :param offline_steps: updates on demo batches before online learning (reference: 25 000)
+    :param update_loop: ``"fast"`` or ``"reference"`` (see :class:`~sb3_dex.baselines.NormalizedSAC`)
     :param demo_batch_size: size of the offline demo minibatches (reference: 128)
     :param demonstrations: demo file, :class:`~sb3_dex.demos.Demonstrations`, list of episodes, or ``None`` (collect
         with the env's scripted expert)
@@ -90,6 +93,7 @@ class AWAC(DemoLearningMixin, NormalizedSAC):
         target_update_interval: int = 1,
         temperature: float = 1.0,
         offline_steps: int = 25_000,
+        update_loop: UpdateLoop = "fast",
         demo_batch_size: int = 128,
         demonstrations: DemoSource = None,
         n_demos: int = 100,
@@ -123,6 +127,7 @@ class AWAC(DemoLearningMixin, NormalizedSAC):
             ent_coef=0.0,
             target_update_interval=target_update_interval,
             action_l2=0.0,
+            update_loop=update_loop,
             demo_batch_size=demo_batch_size,
             demonstrations=demonstrations,
             n_demos=n_demos,
@@ -167,20 +172,23 @@ class AWAC(DemoLearningMixin, NormalizedSAC):
         """
         self._start_training(self._optimizers())
         log = TrainLog(prefix="offline_")
-        for _ in range(n_steps):
-            demo = self._sample_demo_batch()
-            self._update_step(demo, demo.rewards, log)
+        for (demo,) in self._minibatches(n_steps, self._offline_batches):
+            self._update_step(demo, log)
             self._update_targets()
         self._n_updates += n_steps
         self._offline_done = True
         log.record(self.logger, n_updates=self._n_updates)
 
-    def _update_step(self, data: Any, rewards: th.Tensor, log: TrainLog) -> None:
+    def _offline_batches(self, n_batches: int) -> list[Any]:
+        """The demo batches of ``n_batches`` offline steps, stacked along the rows (one round per step)."""
+        return [self._sample_demos(n_batches, self.demo_batch_size, next_actions=False)]
+
+    def _update_step(self, data: Any, log: TrainLog) -> None:
         """One AWAC update on a batch: critics towards the entropy-free target, then the advantage-weighted actor."""
         with th.no_grad():
-            next_actions, _ = self.actor.action_log_prob(data.next_observations)
-            next_q_values = self._min_q(self.critic_target, data.next_observations, next_actions)
-            target_q_values = self._td_target(data, rewards, next_q_values)
+            next_actions, _ = self._action_log_prob(data.next_observations)
+            next_q_values = smallest(q_values(self.critic_target, data.next_observations, next_actions))
+            target_q_values = self._td_target(data, next_q_values)
         log.add(critic_loss=self._critic_step(data, target_q_values))
 
         weights = self.advantage_weights(data.observations, data.actions)
@@ -190,18 +198,22 @@ class AWAC(DemoLearningMixin, NormalizedSAC):
             log.add(actor_loss=optimize(self.actor.optimizer, actor_loss), skipped_actor_steps=0)
         else:
             log.add(skipped_actor_steps=1)
-        log.add(advantage_weight_max=weights.max().item())
+        log.add(advantage_weight_max=weights.max())
 
-    def advantage_weights(self, observations: PyTorchObs, actions: th.Tensor) -> th.Tensor:
-        """``N · softmax_batch((Q(s, a) - V(s)) / λ)`` for a batch, shape ``(N,)`` (they sum to N)."""
+    def advantage_weights(self, states: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """``N · softmax_batch((Q(s, a) - V(s)) / λ)`` for a batch, shape ``(N,)`` (they sum to N).
+
+        :param states: the normalised states (``model.policy.state(observations)``)
+        :param actions: the batch's actions, scaled to [-1, 1]
+        """
         with th.no_grad():
-            q_values = self._min_q(self.critic, observations, actions).squeeze(1)
-            actions_pi, _ = self.actor.action_log_prob(observations)
-            values = self._min_q(self.critic, observations, actions_pi).squeeze(1)
-            return len(q_values) * th.softmax((q_values - values) / self.temperature, dim=0)
+            action_values = smallest(q_values(self.critic, states, actions)).squeeze(1)
+            actions_pi, _ = self._action_log_prob(states)
+            values = smallest(q_values(self.critic, states, actions_pi)).squeeze(1)
+            return len(action_values) * th.softmax((action_values - values) / self.temperature, dim=0)
 
-    def _log_prob(self, observations: PyTorchObs, actions: th.Tensor) -> th.Tensor:
+    def _log_prob(self, states: th.Tensor, actions: th.Tensor) -> th.Tensor:
         """``log π(a|s)`` of given (buffer) actions under the tanh-squashed Gaussian policy, shape ``(N,)``."""
-        mean_actions, log_std, kwargs = self.actor.get_action_dist_params(observations)
+        mean_actions, log_std, kwargs = self._action_dist_params(states)
         distribution = self.actor.action_dist.proba_distribution(mean_actions, log_std, **kwargs)
         return distribution.log_prob(actions)

@@ -10,9 +10,8 @@ from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 
 from sb3_dex.baselines.ddpgbc import DDPGBC
-from sb3_dex.common.ddpg_family import UpdateLoop
 from sb3_dex.common.demo_learning import DemoSource
-from sb3_dex.common.off_policy import TargetClip
+from sb3_dex.common.off_policy import TargetClip, UpdateLoop
 from sb3_dex.common.policies import DEXPolicy
 from sb3_dex.common.training import optimize
 from sb3_dex.estimators import action_distance

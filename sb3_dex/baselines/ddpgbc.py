@@ -10,9 +10,10 @@ from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 
 from sb3_dex.baselines.td3 import NormalizedDDPG
-from sb3_dex.common.ddpg_family import Minibatch, UpdateLoop, q_values
+from sb3_dex.common.critics import q_values
+from sb3_dex.common.ddpg_family import Minibatch
 from sb3_dex.common.demo_learning import DemoLearningMixin, DemoSource
-from sb3_dex.common.off_policy import TargetClip
+from sb3_dex.common.off_policy import TargetClip, UpdateLoop
 from sb3_dex.common.policies import DEXPolicy
 from sb3_dex.common.training import TrainLog
 from sb3_dex.estimators import action_distance

@@ -2,23 +2,30 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any, ClassVar, TypeVar
 
 import torch as th
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.noise import ActionNoise
-from stable_baselines3.common.policies import BasePolicy, ContinuousCritic
-from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, PyTorchObs, Schedule
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import polyak_update
+from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN
 from stable_baselines3.sac.sac import SAC
 from torch.nn import functional as F
 
-from sb3_dex.common.off_policy import NormalizedOffPolicyMixin
+from sb3_dex.buffers import minibatch_rows
+from sb3_dex.common.critics import q_values, smallest
+from sb3_dex.common.off_policy import NormalizedOffPolicyMixin, UpdateLoop
 from sb3_dex.common.policies import NormalizedSACPolicy
 from sb3_dex.common.training import TrainLog, optimize
 
 SelfNormalizedSAC = TypeVar("SelfNormalizedSAC", bound="NormalizedSAC")
+
+#: the most gradient steps whose minibatches the fast loop draws in one go (AWAC's 25 000 offline steps come in
+#: pieces of this many, so that their rows fit in memory)
+DRAW_CHUNK = 1000
 
 
 class NormalizedSAC(NormalizedOffPolicyMixin, SAC):
@@ -32,8 +39,11 @@ class NormalizedSAC(NormalizedOffPolicyMixin, SAC):
     learning rate 1e-4, 3x256 ReLU nets, batch 128, 40 gradient steps per 50 env steps, no target clip.
     Goal envs get a :class:`~stable_baselines3.HerReplayBuffer` (future, k = 4) unless told otherwise.
 
-    Each gradient step is one or more *rounds* (:meth:`_rounds`): a batch and the rewards to learn from. SAC has one
-    round (the replay batch and its rewards); SQIL and AMP change only the rounds.
+    Each gradient step is one or more *rounds* (:meth:`_rounds`): a batch of normalised states whose ``rewards`` are
+    the ones to learn from. SAC has one round (the replay batch and its own rewards); SQIL and AMP change only the
+    rounds. The two update loops (``update_loop``) are those of :mod:`sb3_dex.common.off_policy`: the fast one draws
+    the rounds of every gradient step of a ``train()`` call in one go and fuses the optimiser and target updates;
+    the reference one is SB3's ``SAC.train`` bit for bit.
 
     :param policy: policy class or alias (``"MultiInputPolicy"`` for goal envs, ``"MlpPolicy"``)
     :param env: the environment (gymnasium id, env or VecEnv)
@@ -57,6 +67,8 @@ class NormalizedSAC(NormalizedOffPolicyMixin, SAC):
     :param sde_sample_freq: resample the gSDE noise every ``sde_sample_freq`` steps (-1: once per rollout)
     :param use_sde_at_warmup: use gSDE instead of uniform actions during warm-up
     :param action_l2: weight of the actor's action penalty ``mean(a²)`` (reference: 1)
+    :param update_loop: ``"fast"`` (the rounds of a ``train()`` call drawn in one go, fused updates) or
+        ``"reference"`` (SB3's ``SAC.train`` bit for bit, see :mod:`sb3_dex.common.off_policy`)
     :param stats_window_size: window of the rollout statistics
     :param tensorboard_log: tensorboard log folder
     :param policy_kwargs: policy keyword arguments (see :class:`~sb3_dex.common.policies.NormalizedSACPolicy`)
@@ -99,6 +111,7 @@ class NormalizedSAC(NormalizedOffPolicyMixin, SAC):
         sde_sample_freq: int = -1,
         use_sde_at_warmup: bool = False,
         action_l2: float = 1.0,
+        update_loop: UpdateLoop = "fast",
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -129,6 +142,7 @@ class NormalizedSAC(NormalizedOffPolicyMixin, SAC):
             use_sde=use_sde,
             sde_sample_freq=sde_sample_freq,
             use_sde_at_warmup=use_sde_at_warmup,
+            update_loop=update_loop,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
             policy_kwargs=policy_kwargs,
@@ -143,6 +157,11 @@ class NormalizedSAC(NormalizedOffPolicyMixin, SAC):
         if _init_setup_model:
             self._setup_model()
 
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        self._online_parameters = list(self.critic.parameters())
+        self._target_parameters = list(self.critic_target.parameters())
+
     def _optimizers(self) -> list[th.optim.Optimizer]:
         optimizers = [self.actor.optimizer, self.critic.optimizer]
         return optimizers if self.ent_coef_optimizer is None else [*optimizers, self.ent_coef_optimizer]
@@ -150,25 +169,37 @@ class NormalizedSAC(NormalizedOffPolicyMixin, SAC):
     def train(self, gradient_steps: int, batch_size: int = 128) -> None:
         self._start_training(self._optimizers())
         log = TrainLog()
-        for gradient_step in range(gradient_steps):
-            for data, rewards in self._rounds(batch_size, log):
-                self._update_step(data, rewards, log)
+        rounds = self._minibatches(gradient_steps, lambda n_batches: self._rounds(n_batches, batch_size, log))
+        for gradient_step, step_rounds in enumerate(rounds):
+            for data in step_rounds:
+                self._update_step(data, log)
             if gradient_step % self.target_update_interval == 0:
                 self._update_targets()
         self._n_updates += gradient_steps
         log.record(self.logger, n_updates=self._n_updates)
 
-    def _rounds(self, batch_size: int, log: TrainLog) -> Iterator[tuple[Any, th.Tensor]]:
-        """The (batch, rewards) pairs of one gradient step: here the replay batch with its own rewards."""
-        replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
-        yield replay_data, replay_data.rewards
+    def _rounds(self, n_batches: int, batch_size: int, log: TrainLog) -> list[Any]:
+        """The rounds of ``n_batches`` gradient steps, each stacked along the rows: here the replay batch, learning
+        from its own rewards."""
+        return [self._as_states(self._sample_replay(n_batches, batch_size))]
+
+    def _minibatches(self, n_steps: int, draw: Callable[[int], list[Any]]) -> Iterator[list[Any]]:
+        """The rounds of each of ``n_steps`` gradient steps, where ``draw(n)`` gives those of ``n`` steps stacked
+        along the rows: drawn for all steps in one go (fast; at most :data:`DRAW_CHUNK` at a time), or one step at a
+        time as SB3 draws them (reference)."""
+        chunk = DRAW_CHUNK if self.update_loop == "fast" else 1
+        for start in range(0, n_steps, chunk):
+            n_batches = min(chunk, n_steps - start)
+            drawn = draw(n_batches)
+            for index in range(n_batches):
+                yield [minibatch_rows(rows, n_batches, index) for rows in drawn] if n_batches > 1 else drawn
 
     # ------------------------------------------------------------------------------------- update steps
-    def _update_step(self, data: Any, rewards: th.Tensor, log: TrainLog) -> None:
-        """SB3's SAC update on one batch (α, critics, actor, in that order), learning from ``rewards``."""
+    def _update_step(self, data: Any, log: TrainLog) -> None:
+        """SB3's SAC update on one round (α, critics, actor, in that order), learning from its ``rewards``."""
         if self.use_sde:
             self.actor.reset_noise()
-        actions_pi, log_prob = self.actor.action_log_prob(data.observations)
+        actions_pi, log_prob = self._action_log_prob(data.observations)
         log_prob = log_prob.reshape(-1, 1)
         if self.ent_coef_optimizer is not None and self.log_ent_coef is not None:
             ent_coef = th.exp(self.log_ent_coef.detach())
@@ -177,39 +208,49 @@ class NormalizedSAC(NormalizedOffPolicyMixin, SAC):
             log.add(ent_coef_loss=optimize(self.ent_coef_optimizer, ent_coef_loss))
         else:
             ent_coef = self.ent_coef_tensor
-        log.add(ent_coef=ent_coef.item())
+        log.add(ent_coef=ent_coef)
 
         with th.no_grad():
-            next_actions, next_log_prob = self.actor.action_log_prob(data.next_observations)
-            next_q_values = self._min_q(self.critic_target, data.next_observations, next_actions)
+            next_actions, next_log_prob = self._action_log_prob(data.next_observations)
+            next_q_values = smallest(q_values(self.critic_target, data.next_observations, next_actions))
             next_q_values = next_q_values - ent_coef * next_log_prob.reshape(-1, 1)
-            target_q_values = self._td_target(data, rewards, next_q_values)
+            target_q_values = self._td_target(data, next_q_values)
         log.add(critic_loss=self._critic_step(data, target_q_values))
 
-        min_qf_pi = self._min_q(self.critic, data.observations, actions_pi)
+        min_qf_pi = smallest(q_values(self.critic, data.observations, actions_pi))
         actor_loss = (ent_coef * log_prob - min_qf_pi).mean()
         if self.action_l2 > 0:
             actor_loss = actor_loss + self.action_l2 * actions_pi.pow(2).mean()
         log.add(actor_loss=optimize(self.actor.optimizer, actor_loss))
 
-    @staticmethod
-    def _min_q(critic: ContinuousCritic, observations: PyTorchObs, actions: th.Tensor) -> th.Tensor:
-        """The minimum over the twin critics, shape ``(B, 1)``."""
-        return th.cat(critic(observations, actions), dim=1).min(dim=1, keepdim=True).values
+    def _action_dist_params(self, states: th.Tensor) -> tuple[th.Tensor, th.Tensor, dict[str, th.Tensor]]:
+        """SB3's ``actor.get_action_dist_params`` at normalised states (the actor's features): mean, log std (clipped
+        as SB3 clips it) and the gSDE latent."""
+        latent_pi = self.actor.latent_pi(states)
+        mean_actions = self.actor.mu(latent_pi)
+        if self.actor.use_sde:
+            return mean_actions, self.actor.log_std, dict(latent_sde=latent_pi)
+        log_std = th.clamp(self.actor.log_std(latent_pi), LOG_STD_MIN, LOG_STD_MAX)  # type: ignore[operator]
+        return mean_actions, log_std, {}
+
+    def _action_log_prob(self, states: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """SB3's ``actor.action_log_prob`` at normalised states: a reparameterised squashed action and its log-likelihood."""
+        mean_actions, log_std, kwargs = self._action_dist_params(states)
+        return self.actor.action_dist.log_prob_from_params(mean_actions, log_std, **kwargs)
 
     def _critic_step(self, data: Any, target_q_values: th.Tensor) -> th.Tensor:
         """One step of the critics towards ``target_q_values``; returns the loss (detached, on the device)."""
-        current_q_values = self.critic(data.observations, data.actions)
+        current_q_values = q_values(self.critic, data.observations, data.actions)
         critic_loss = 0.5 * sum(F.mse_loss(current_q, target_q_values) for current_q in current_q_values)
         return optimize(self.critic.optimizer, critic_loss)  # type: ignore[arg-type]
 
-    def _td_target(self, data: Any, rewards: th.Tensor, next_values: th.Tensor) -> th.Tensor:
-        """The critic target ``r + γ·(1 - done)·V'(s')`` for the ``rewards`` of a round."""
+    def _td_target(self, data: Any, next_values: th.Tensor) -> th.Tensor:
+        """The critic target ``r + γ·(1 - done)·V'(s')`` of a round."""
         discounts = data.discounts if data.discounts is not None else self.gamma
-        return rewards + (1 - data.dones) * discounts * next_values
+        return data.rewards + (1 - data.dones) * discounts * next_values
 
     def _update_targets(self) -> None:
-        polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+        self._soft_update()
         polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
 
     def learn(

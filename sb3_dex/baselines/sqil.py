@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from typing import Any
 
 import torch as th
@@ -12,6 +11,7 @@ from stable_baselines3.common.type_aliases import GymEnv, Schedule
 
 from sb3_dex.baselines.sac import NormalizedSAC
 from sb3_dex.common.demo_learning import DemoLearningMixin, DemoSource
+from sb3_dex.common.off_policy import UpdateLoop
 from sb3_dex.common.policies import NormalizedSACPolicy
 from sb3_dex.common.training import TrainLog
 
@@ -49,6 +49,7 @@ class SQIL(DemoLearningMixin, NormalizedSAC):
     :param sde_sample_freq: resample the gSDE noise every ``sde_sample_freq`` steps (-1: once per rollout)
     :param use_sde_at_warmup: use gSDE instead of uniform actions during warm-up
     :param action_l2: weight of the actor's action penalty ``mean(a²)`` (reference: 1)
+    :param update_loop: ``"fast"`` or ``"reference"`` (see :class:`~sb3_dex.baselines.NormalizedSAC`)
     :param demo_batch_size: size of the demo minibatch drawn per gradient step (reference: 128)
     :param demonstrations: demo file, :class:`~sb3_dex.demos.Demonstrations`, list of episodes, or ``None`` (collect
         with the env's scripted expert)
@@ -89,6 +90,7 @@ class SQIL(DemoLearningMixin, NormalizedSAC):
         sde_sample_freq: int = -1,
         use_sde_at_warmup: bool = False,
         action_l2: float = 1.0,
+        update_loop: UpdateLoop = "fast",
         demo_batch_size: int = 128,
         demonstrations: DemoSource = None,
         n_demos: int = 100,
@@ -126,6 +128,7 @@ class SQIL(DemoLearningMixin, NormalizedSAC):
             sde_sample_freq=sde_sample_freq,
             use_sde_at_warmup=use_sde_at_warmup,
             action_l2=action_l2,
+            update_loop=update_loop,
             demo_batch_size=demo_batch_size,
             demonstrations=demonstrations,
             n_demos=n_demos,
@@ -143,9 +146,8 @@ class SQIL(DemoLearningMixin, NormalizedSAC):
         if _init_setup_model:
             self._setup_model()
 
-    def _rounds(self, batch_size: int, log: TrainLog) -> Iterator[tuple[Any, th.Tensor]]:
+    def _rounds(self, n_batches: int, batch_size: int, log: TrainLog) -> list[Any]:
         """The replay batch with rewards 0, then a demo batch with rewards 1."""
-        replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
-        yield replay_data, th.zeros_like(replay_data.rewards)
-        demo = self._sample_demo_batch()
-        yield demo, th.ones_like(demo.rewards)
+        replay = self._as_states(self._sample_replay(n_batches, batch_size))
+        demo = self._sample_demos(n_batches, self.demo_batch_size, next_actions=False)
+        return [replay._replace(rewards=th.zeros_like(replay.rewards)), demo._replace(rewards=th.ones_like(demo.rewards))]

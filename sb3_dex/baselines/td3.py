@@ -10,8 +10,8 @@ from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 
-from sb3_dex.common.ddpg_family import DDPGFamily, UpdateLoop
-from sb3_dex.common.off_policy import TargetClip
+from sb3_dex.common.ddpg_family import DDPGFamily
+from sb3_dex.common.off_policy import TargetClip, UpdateLoop
 from sb3_dex.common.policies import DEXPolicy
 
 SelfNormalizedTD3 = TypeVar("SelfNormalizedTD3", bound="NormalizedTD3")

@@ -8,16 +8,10 @@ through three hooks, :meth:`DDPGFamily._target_term` (subtracted from the critic
 estimates) in :meth:`DDPGFamily._draw_minibatches`.
 
 The networks read the normalised state, computed once per minibatch (the policy's normaliser is their only
-features extractor). Two loops run the same steps:
-
-* ``update_loop="fast"`` (default) draws every minibatch of a ``train()`` call in one go (one index draw, one HER
-  relabelling, one ``compute_reward``, one normalisation, one expert estimate), uses the fused Adam kernel and one
-  fused Polyak update, skips target-policy noise that its clip sets to zero, reads no value back from the device
-  inside the loop, and picks exploration actions without SB3's ``predict`` (see
-  :meth:`DDPGFamily._sample_action`). Each minibatch has the distribution SB3 would draw it from, but the random
-  stream differs.
-* ``update_loop="reference"`` draws each minibatch when its step comes, with SB3's own sampling calls, optimiser
-  settings and Polyak update: with the same seed and no extra terms it reproduces SB3's TD3/DDPG + HER bit for bit.
+features extractor). The two loops (``update_loop``, see :mod:`sb3_dex.common.off_policy`) run the same steps:
+``"fast"`` (default) draws every minibatch of a ``train()`` call in one go, the expert estimates included, uses the
+fused Adam kernel and Polyak update, skips target-policy noise that its clip sets to zero and reads no value back
+from the device inside the loop; ``"reference"`` reproduces SB3's TD3/DDPG + HER bit for bit.
 """
 
 from __future__ import annotations
@@ -26,21 +20,18 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 from typing import Any, ClassVar, Literal
 
-import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.noise import ActionNoise
-from stable_baselines3.common.policies import ContinuousCritic
-from stable_baselines3.common.utils import obs_as_tensor, polyak_update
+from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.td3.td3 import TD3
 from torch.nn import functional as F
-from torch.utils._foreach_utils import _get_fused_kernels_supported_devices
 
-from sb3_dex.buffers import Samples, sample_minibatches, take_rows
+from sb3_dex.buffers import Samples, minibatch_rows
+from sb3_dex.common.critics import preferred, q_values, smallest
 from sb3_dex.common.off_policy import NormalizedOffPolicyMixin
 from sb3_dex.common.training import TrainLog, exploration_noise, optimize
 
-UpdateLoop = Literal["fast", "reference"]
 #: maps the target actions π'(s') to what is subtracted from the critic target, shape ``(B, 1)``
 TargetTerm = Callable[[th.Tensor], th.Tensor]
 #: maps the actions π(s) to what is added to the actor loss, a scalar
@@ -73,9 +64,7 @@ class Minibatch:
         for name in ("replay", "demo", "expert", "expert_next"):
             value = getattr(self, name)
             if value is not None:
-                rows = len(value.actions if hasattr(value, "actions") else value) // self.n_batches
-                piece = slice(index * rows, (index + 1) * rows)
-                fields[name] = take_rows(value, piece) if hasattr(value, "actions") else value[piece]
+                fields[name] = minibatch_rows(value, self.n_batches, index)
         return replace(self, **fields)
 
 
@@ -88,14 +77,12 @@ class DDPGFamily(NormalizedOffPolicyMixin, TD3):
     :param args: the positional arguments of SB3's TD3 (``policy``, ``env``, ...)
     :param action_noise: exploration noise; ``"auto"``: Gaussian with std 0.1 (the reference's), ``None``: none
     :param action_l2: weight of the actor's action penalty ``mean(π(s)²)``
-    :param update_loop: ``"fast"`` or ``"reference"`` (see the module docstring)
-    :param kwargs: the keyword arguments of the mixins and of SB3's TD3
+    :param kwargs: the keyword arguments of the mixins (``update_loop``, ...) and of SB3's TD3
     """
 
     #: critics unless ``policy_kwargs`` says otherwise (TD3: twin critics; DDPG and DEX: one)
     default_n_critics: ClassVar[int] = 2
     action_l2: float
-    update_loop: UpdateLoop
     action_space: spaces.Space
 
     def __init__(
@@ -103,29 +90,21 @@ class DDPGFamily(NormalizedOffPolicyMixin, TD3):
         *args: Any,
         action_noise: ActionNoise | Literal["auto"] | None = "auto",
         action_l2: float = 0.0,
-        update_loop: UpdateLoop = "fast",
         **kwargs: Any,
     ) -> None:
         if not action_l2 >= 0:
             raise ValueError(f"action_l2 must be a number >= 0, got {action_l2!r}")
-        if update_loop not in ("fast", "reference"):
-            raise ValueError(f"update_loop must be 'fast' or 'reference', got {update_loop!r}")
         super().__init__(*args, action_noise=None, **kwargs)
         self.action_noise = exploration_noise(action_noise, getattr(self, "action_space", None))
         self.action_l2 = action_l2
-        self.update_loop = update_loop
 
     def _setup_model(self) -> None:
         # set here rather than in the zoo's YAML: its Optuna converter replaces policy_kwargs wholesale (a new dict:
         # the caller's is not modified)
         self.policy_kwargs = {"n_critics": self.default_n_critics, **self.policy_kwargs}
         super()._setup_model()
-        # listed once: walking the modules for them at every soft update costs more than the update itself
-        self._online_parameters: list[th.Tensor] = [*self.critic.parameters(), *self.actor.parameters()]
-        self._target_parameters: list[th.Tensor] = [*self.critic_target.parameters(), *self.actor_target.parameters()]
-
-    def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_online_parameters", "_target_parameters"]
+        self._online_parameters = [*self.critic.parameters(), *self.actor.parameters()]
+        self._target_parameters = [*self.critic_target.parameters(), *self.actor_target.parameters()]
 
     def train(self, gradient_steps: int, batch_size: int = 128) -> None:
         target_clip = self._prepare_train()
@@ -138,8 +117,6 @@ class DDPGFamily(NormalizedOffPolicyMixin, TD3):
     def _prepare_train(self) -> tuple[float, float] | None:
         """What a ``train()`` call does before its first step; returns the critic target's clip."""
         self._start_training([self.actor.optimizer, self.critic.optimizer])
-        if self.update_loop == "fast":
-            self._use_fused_optimizers()
         return self._critic_target_clip()
 
     def _record_train(self, log: TrainLog) -> None:
@@ -255,41 +232,9 @@ class DDPGFamily(NormalizedOffPolicyMixin, TD3):
         return actor_loss, actions_pi
 
     def _update_targets(self) -> None:
-        if self.update_loop == "reference":
-            polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
-            polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
-        else:
-            with th.no_grad():
-                th._foreach_lerp_(self._target_parameters, self._online_parameters, self.tau)
+        self._soft_update()
         polyak_update(self.critic_batch_norm_stats, self.critic_batch_norm_stats_target, 1.0)
         polyak_update(self.actor_batch_norm_stats, self.actor_batch_norm_stats_target, 1.0)
-
-    # --------------------------------------------------------------------------------------------- acting
-    def _sample_action(
-        self, learning_starts: int, action_noise: ActionNoise | None = None, n_envs: int = 1
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """SB3's exploration action (the actor's action plus noise, clipped) without ``predict``'s per-step costs: it
-        walks every module to set evaluation mode and deep-copies the observation at each env step, and it unscales
-        the actor's output only for this method to scale it back."""
-        warm_up = self.num_timesteps < learning_starts
-        if self.update_loop == "reference" or warm_up or not isinstance(self.action_space, spaces.Box):
-            return super()._sample_action(learning_starts, action_noise, n_envs)
-        if self.policy.training:
-            self.policy.set_training_mode(False)
-        with th.no_grad():
-            observations = obs_as_tensor(self._last_obs, self.device)  # type: ignore[arg-type]
-            scaled_action = self._acting_actor()(observations).cpu().numpy()
-        return self._with_noise(scaled_action, action_noise)
-
-    def _acting_actor(self) -> Any:
-        """The network that explores: the actor, or the one its policy acts with (:attr:`DEXPolicy.acting_actor`)."""
-        return getattr(self.policy, "acting_actor", self.actor)
-
-    def _with_noise(self, scaled_action: np.ndarray, action_noise: ActionNoise | None) -> tuple[np.ndarray, np.ndarray]:
-        """The exploration action around ``scaled_action`` (in [-1, 1]): noise added and clipped, and unscaled."""
-        if action_noise is not None:
-            scaled_action = np.clip(scaled_action + action_noise(), -1, 1)
-        return self.policy.unscale_action(scaled_action), scaled_action
 
     # ------------------------------------------------------------------------------------------ sampling
     def _minibatches(self, gradient_steps: int, batch_size: int) -> Iterator[Minibatch]:
@@ -301,66 +246,3 @@ class DDPGFamily(NormalizedOffPolicyMixin, TD3):
         else:
             for _ in range(gradient_steps):
                 yield self._draw_minibatches(1, batch_size)
-
-    def _sample_replay(self, n_batches: int, batch_size: int) -> Samples:
-        assert self.replay_buffer is not None
-        if self.update_loop == "reference":
-            return self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[return-value]
-        return sample_minibatches(self.replay_buffer, n_batches, batch_size, self._vec_normalize_env)
-
-    def _sample_demos(self, n_batches: int, batch_size: int, next_actions: bool) -> Any:
-        """Demo minibatches, HER-relabelled like agent data (with the next demo actions if ``next_actions``)."""
-        buffer: Any = self.replay_buffer
-        if self.update_loop == "reference":
-            demos = buffer.sample_demos(batch_size, env=self._vec_normalize_env, next_actions=next_actions)
-        else:
-            demos = buffer.sample_demo_minibatches(n_batches, batch_size, self._vec_normalize_env, next_actions=next_actions)
-        return self._as_states(demos)
-
-    def _as_states(self, samples: Any) -> Any:
-        """``samples`` with observations and next observations replaced by the networks' input, the normalised
-        ``observation ‖ desired_goal`` state: normalised once for every step, not in each of the five network calls."""
-        with th.no_grad():
-            states = self.policy.state(samples.observations), self.policy.state(samples.next_observations)
-        return samples._replace(observations=states[0], next_observations=states[1])
-
-    def _use_fused_optimizers(self) -> None:
-        """Switch fresh Adam optimisers to the fused kernel (one call for all parameters instead of a loop over them).
-
-        Only before their first step: the state of a loaded, unfused optimiser keeps its own layout.
-        """
-        for optimizer in (self.actor.optimizer, self.critic.optimizer):
-            if not isinstance(optimizer, (th.optim.Adam, th.optim.AdamW)) or optimizer.state:
-                continue
-            if self.device.type not in _get_fused_kernels_supported_devices():
-                continue
-            for group in optimizer.param_groups:
-                if group.get("foreach") is None and group.get("fused") is None and not group.get("differentiable"):
-                    group["fused"] = True
-
-
-def q_values(
-    critic: ContinuousCritic, states: th.Tensor, actions: th.Tensor, first_only: bool = False
-) -> tuple[th.Tensor, ...]:
-    """The critic's Q-values of ``(states, actions)``, from the normalised states (its features) directly."""
-    q_input = th.cat([states, actions], dim=1)
-    q_networks = critic.q_networks[:1] if first_only else critic.q_networks
-    return tuple(q_net(q_input) for q_net in q_networks)
-
-
-def preferred(
-    critic: ContinuousCritic, states: th.Tensor, actions: th.Tensor, proposals: th.Tensor
-) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
-    """Per row, whichever of ``actions`` and ``proposals`` the critic values higher (clipped double Q), its value,
-    and whether it is the proposal (ties keep ``actions``)."""
-    both = q_values(critic, states.repeat(2, 1), th.cat((actions, proposals)))
-    own_q, proposal_q = smallest(both).chunk(2)
-    chosen = proposal_q > own_q
-    return th.where(chosen, proposals, actions), th.maximum(own_q, proposal_q), chosen
-
-
-def smallest(values: tuple[th.Tensor, ...]) -> th.Tensor:
-    """The elementwise minimum of ``(B, 1)`` Q-values (TD3's clipped double Q; one critic: itself, with no extra op)."""
-    if len(values) == 1:
-        return values[0]
-    return th.min(th.cat(values, dim=1), dim=1, keepdim=True)[0]

@@ -246,6 +246,27 @@ class DemoLearningMixin(NormalizedOffPolicyMixin):
             next_actions=False,
         )
 
+    def _sample_demos(self, n_batches: int, batch_size: int, next_actions: bool) -> Any:
+        """``n_batches`` demo minibatches stacked along the rows, HER-relabelled like agent data (with the next demo
+        actions if ``next_actions``), as normalised states: all drawn in one go (fast), or SB3-style one ``sample_demos``
+        call (reference, ``n_batches`` = 1)."""
+        buffer: Any = self.replay_buffer
+        if self.update_loop == "reference":
+            demos = buffer.sample_demos(batch_size, env=self._vec_normalize_env, next_actions=next_actions)
+        else:
+            demos = buffer.sample_demo_minibatches(n_batches, batch_size, self._vec_normalize_env, next_actions=next_actions)
+        return self._as_states(demos)
+
+    def _sample_agent(self, n_batches: int, batch_size: int) -> Any:
+        """``n_batches`` minibatches of agent transitions only (no demos), as normalised states (see
+        :meth:`_sample_demos`)."""
+        buffer: Any = self.replay_buffer
+        if self.update_loop == "reference":
+            agent = buffer.sample_agent(batch_size, self._vec_normalize_env)
+        else:
+            agent = buffer.sample_agent_minibatches(n_batches, batch_size, self._vec_normalize_env)
+        return self._as_states(agent)
+
     def _excluded_save_params(self) -> list[str]:
         excluded = super()._excluded_save_params()  # type: ignore[misc]
         if not isinstance(self.demonstrations, (str, os.PathLike, type(None))):

@@ -9,6 +9,19 @@ on the user's behalf (e.g. running on the CPU when CUDA was asked for), the shar
 construction (one-line ``ValueError``), and ``save``/``save_replay_buffer`` written atomically (a killed save leaves
 the previous file).
 
+It also holds what the two update loops of both algorithm families share (``update_loop``):
+
+* ``"fast"`` (default) draws the minibatches of many gradient steps in one go (one index draw, one HER relabelling,
+  one ``compute_reward``, one normalisation; each minibatch has the distribution SB3 would draw it from, but the
+  random stream differs), uses the fused Adam kernel and one fused Polyak update, and picks exploration actions
+  without SB3's ``predict`` (:meth:`NormalizedOffPolicyMixin._sample_action`).
+* ``"reference"`` draws each minibatch when its step comes, with SB3's own sampling calls, optimiser settings and
+  Polyak update, and acts through ``predict``: with the same seed and no extra terms it reproduces SB3's TD3, DDPG
+  and SAC (+ HER) bit for bit.
+
+Both loops compute the normalised state of a minibatch once (:meth:`NormalizedOffPolicyMixin._as_states`); the
+networks read it directly (:mod:`sb3_dex.common.critics`), not through their features extractor at every call.
+
 The set-up at construction has one path. Every class between an algorithm and SB3's (this mixin,
 :class:`~sb3_dex.common.demo_learning.DemoLearningMixin`, ...) takes its own keyword arguments in its ``__init__``,
 passes the others on with ``super().__init__``, and sets up and checks its part when SB3's constructor has run; an
@@ -30,15 +43,19 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
+from stable_baselines3.common.utils import obs_as_tensor, polyak_update
 from stable_baselines3.common.vec_env import VecNormalize
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
+from torch.utils._foreach_utils import _get_fused_kernels_supported_devices
 
-from sb3_dex.buffers import check_goal_space
+from sb3_dex.buffers import Samples, check_goal_space, sample_minibatches
 from sb3_dex.common.checks import check_choice, check_int, check_real, check_seed
 from sb3_dex.fileio import atomic_write
 
 TargetClip = Literal["auto"] | tuple[float, float] | None
+UpdateLoop = Literal["fast", "reference"]
 
 logger = logging.getLogger("sb3_dex")
 _said = {"cpu": False}
@@ -60,6 +77,7 @@ class NormalizedOffPolicyMixin:
     :param args: the positional arguments of the SB3 algorithm's constructor (``policy``, ``env``, ...)
     :param target_clip: clip of the critic target: ``"auto"`` uses ``[-target_bound/(1-γ), 0]`` when all rewards seen
         before the first update are sparse in {-1, 0}, and no clip otherwise; a ``(low, high)`` pair; or ``None``
+    :param update_loop: ``"fast"`` or ``"reference"`` (see the module docstring)
     :param device: ``"auto"``, ``"cpu"`` or ``"cuda"`` (a CUDA device asked for but missing is reported)
     :param kwargs: the keyword arguments of the SB3 algorithm's constructor
     """
@@ -88,8 +106,20 @@ class NormalizedOffPolicyMixin:
     buffer_size: int
     n_envs: int
     optimize_memory_usage: bool
+    _online_parameters: list[th.Tensor]
+    _target_parameters: list[th.Tensor]
 
-    def __init__(self, *args: Any, target_clip: TargetClip = None, device: th.device | str = "auto", **kwargs: Any) -> None:
+    def __init__(
+        self,
+        *args: Any,
+        target_clip: TargetClip = None,
+        update_loop: UpdateLoop = "fast",
+        device: th.device | str = "auto",
+        **kwargs: Any,
+    ) -> None:
+        if update_loop not in ("fast", "reference"):
+            raise ValueError(f"update_loop must be 'fast' or 'reference', got {update_loop!r}")
+        self.update_loop = update_loop
         super().__init__(*args, device=device, **kwargs)  # type: ignore[call-arg]
         self._check_off_policy_arguments()
         self.target_clip = _checked_target_clip(target_clip)
@@ -203,12 +233,83 @@ class NormalizedOffPolicyMixin:
             logger.info("%s: the env is wrapped in VecNormalize, so the policy's own normaliser is off.", type(self).__name__)
         return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)  # type: ignore[misc]
 
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_online_parameters", "_target_parameters"]  # type: ignore[misc]
+
     # ------------------------------------------------------------------------------------------ training
     def _start_training(self, optimizers: list[th.optim.Optimizer]) -> None:
-        """What every ``train()`` does first: training mode, learning-rate schedule, normaliser statistics."""
+        """What every ``train()`` does first: training mode, learning-rate schedule, normaliser statistics, and in
+        the fast loop the fused Adam kernel."""
         self.policy.set_training_mode(True)
         self._update_learning_rate(optimizers)  # type: ignore[attr-defined]
         self._update_normalizer()
+        if self.update_loop == "fast":
+            self._use_fused_optimizers(optimizers)
+
+    def _use_fused_optimizers(self, optimizers: list[th.optim.Optimizer]) -> None:
+        """Switch fresh Adam optimisers to the fused kernel (one call for all parameters instead of a loop over them).
+
+        Only before their first step: the state of a loaded, unfused optimiser keeps its own layout.
+        """
+        if self.device.type not in _get_fused_kernels_supported_devices():
+            return
+        for optimizer in optimizers:
+            if not isinstance(optimizer, (th.optim.Adam, th.optim.AdamW)) or optimizer.state:
+                continue
+            for group in optimizer.param_groups:
+                if group.get("foreach") is None and group.get("fused") is None and not group.get("differentiable"):
+                    group["fused"] = True
+
+    def _soft_update(self) -> None:
+        """Polyak-average ``_online_parameters`` into ``_target_parameters`` (listed once by the algorithm: walking
+        the modules for them at every soft update costs more than the update itself)."""
+        if self.update_loop == "reference":
+            polyak_update(self._online_parameters, self._target_parameters, self.tau)
+        else:
+            with th.no_grad():
+                th._foreach_lerp_(self._target_parameters, self._online_parameters, self.tau)
+
+    def _sample_replay(self, n_batches: int, batch_size: int) -> Samples:
+        """``n_batches`` replay minibatches stacked along the rows: all drawn in one go (fast), or SB3's one
+        ``sample()`` call (reference, ``n_batches`` = 1)."""
+        assert self.replay_buffer is not None
+        if self.update_loop == "reference":
+            return self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[no-any-return]
+        return sample_minibatches(self.replay_buffer, n_batches, batch_size, self._vec_normalize_env)
+
+    def _as_states(self, samples: Any) -> Any:
+        """``samples`` with observations and next observations replaced by the networks' input, the normalised
+        ``observation ‖ desired_goal`` state: normalised once for every step, not in each network call."""
+        with th.no_grad():
+            states = self.policy.state(samples.observations), self.policy.state(samples.next_observations)
+        return samples._replace(observations=states[0], next_observations=states[1])
+
+    # --------------------------------------------------------------------------------------------- acting
+    def _sample_action(
+        self, learning_starts: int, action_noise: ActionNoise | None = None, n_envs: int = 1
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """SB3's exploration action (the actor's action, or SAC's sample, plus noise, clipped) without ``predict``'s
+        per-step costs: it walks every module to set evaluation mode and deep-copies the observation at each env step,
+        and it unscales the actor's output only for this method to scale it back."""
+        warm_up = self.num_timesteps < learning_starts  # type: ignore[attr-defined]
+        if self.update_loop == "reference" or warm_up or not isinstance(self.action_space, spaces.Box):
+            return super()._sample_action(learning_starts, action_noise, n_envs)  # type: ignore[misc,no-any-return]
+        if self.policy.training:
+            self.policy.set_training_mode(False)
+        with th.no_grad():
+            observations = obs_as_tensor(self._last_obs, self.device)  # type: ignore[attr-defined]
+            scaled_action = self._acting_actor()(observations).cpu().numpy()
+        return self._with_noise(scaled_action, action_noise)
+
+    def _acting_actor(self) -> Any:
+        """The network that explores: the actor, or the one its policy acts with (:attr:`DEXPolicy.acting_actor`)."""
+        return getattr(self.policy, "acting_actor", self.actor)  # type: ignore[attr-defined]
+
+    def _with_noise(self, scaled_action: np.ndarray, action_noise: ActionNoise | None) -> tuple[np.ndarray, np.ndarray]:
+        """The exploration action around ``scaled_action`` (in [-1, 1]): noise added and clipped, and unscaled."""
+        if action_noise is not None:
+            scaled_action = np.clip(scaled_action + action_noise(), -1, 1)
+        return self.policy.unscale_action(scaled_action), scaled_action
 
     def _update_normalizer(self) -> None:
         """Add the observations stored since the last call to the statistics (call once per ``train``: the reference

@@ -20,7 +20,7 @@ from stable_baselines3.sac.policies import SACPolicy
 from stable_baselines3.td3.policies import Actor, TD3Policy
 from torch import nn
 
-from sb3_dex.common.ddpg_family import preferred
+from sb3_dex.common.critics import preferred
 from sb3_dex.normalization import NormalizedInputMixin, StateExtractor, check_extractor
 
 

@@ -12,9 +12,9 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 
 from sb3_dex.buffers import DemoHerReplayBuffer, DemoReplayBuffer
-from sb3_dex.common.ddpg_family import ActorTerm, DDPGFamily, Minibatch, TargetTerm, UpdateLoop
+from sb3_dex.common.ddpg_family import ActorTerm, DDPGFamily, Minibatch, TargetTerm
 from sb3_dex.common.demo_learning import DemoLearningMixin, DemoSource
-from sb3_dex.common.off_policy import TargetClip
+from sb3_dex.common.off_policy import TargetClip, UpdateLoop
 from sb3_dex.common.policies import DEXPolicy
 from sb3_dex.common.training import TrainLog
 from sb3_dex.estimators import BCExpert, ExpertEstimator, KNNExpert, action_distance

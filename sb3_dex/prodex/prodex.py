@@ -16,9 +16,10 @@ from torch import nn
 
 from sb3_dex.buffers import DemoHerReplayBuffer, DemoReplayBuffer, take_rows
 from sb3_dex.common.checks import check_real
-from sb3_dex.common.ddpg_family import ActorTerm, Minibatch, UpdateLoop, preferred, q_values, smallest
+from sb3_dex.common.critics import preferred, q_values, smallest
+from sb3_dex.common.ddpg_family import ActorTerm, Minibatch
 from sb3_dex.common.demo_learning import DemoSource
-from sb3_dex.common.off_policy import TargetClip
+from sb3_dex.common.off_policy import TargetClip, UpdateLoop
 from sb3_dex.common.policies import BoundedCorrection, DEXPolicy
 from sb3_dex.common.training import TrainLog
 from sb3_dex.dex import DEX

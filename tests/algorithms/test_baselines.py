@@ -217,7 +217,7 @@ def test_pure_rl_update_is_sb3s(ours, theirs, extra):
         BitFlippingEnv(n_bits=4, continuous=True),
         action_noise=None,
         action_l2=0.0,
-        **({"update_loop": "reference"} if issubclass(ours, NormalizedTD3) else {}),
+        update_loop="reference",
         policy_kwargs=dict(net_arch=[32, 32], input_keys="all", normalize_observations=False),
         **common,
         **extra,
@@ -303,11 +303,11 @@ def test_col_pretraining_makes_the_actor_imitate_the_demos():
 def test_sqil_rewards_are_zero_for_replay_and_one_for_demos():
     model = small("sqil", gym.make(GOAL))
     model.learn(100)
-    rounds = list(model._rounds(16, TrainLog()))
+    rounds = model._rounds(1, 16, TrainLog())
     assert len(rounds) == 2
-    (replay, replay_rewards), (demo, demo_rewards) = rounds
-    assert th.all(replay_rewards == 0) and replay_rewards.shape == replay.rewards.shape
-    assert th.all(demo_rewards == 1) and len(demo_rewards) == model.demo_batch_size
+    replay, demo = rounds
+    assert th.all(replay.rewards == 0) and replay.rewards.shape == (16, 1)
+    assert th.all(demo.rewards == 1) and len(demo.rewards) == model.demo_batch_size
     # the second round's actions are demonstrated ones
     demo_actions = model.replay_buffer.demo_transitions(next_actions=False).actions
     assert all(th.isclose(demo_actions, action).all(dim=1).any() for action in demo.actions)
@@ -317,8 +317,9 @@ def test_awac_weights_are_a_batch_softmax_of_advantages():
     model = small("awac", gym.make(GOAL))
     model.learn(100)
     batch = model.replay_buffer.sample(64)
+    states = model.policy.state(batch.observations)
     th.manual_seed(1)
-    weights = model.advantage_weights(batch.observations, batch.actions)
+    weights = model.advantage_weights(states, batch.actions)
     th.manual_seed(1)
     with th.no_grad():
         q = th.cat(model.critic(batch.observations, batch.actions), dim=1).min(dim=1).values
@@ -327,7 +328,7 @@ def test_awac_weights_are_a_batch_softmax_of_advantages():
     th.testing.assert_close(weights, 64 * th.softmax(q - v, dim=0))
     assert weights.sum().item() == pytest.approx(64.0, rel=1e-5)
     model.temperature = 1e6
-    th.testing.assert_close(model.advantage_weights(batch.observations, batch.actions), th.ones(64), atol=1e-3, rtol=0)
+    th.testing.assert_close(model.advantage_weights(states, batch.actions), th.ones(64), atol=1e-3, rtol=0)
     assert model._offline_done and "train/skipped_actor_steps" in model.logger.name_to_value
 
 
@@ -344,20 +345,20 @@ def test_amp_discriminator_reward_enters_the_critic_target(reward_mix, monkeypat
     model = small("amp", gym.make(GOAL), reward_mix=reward_mix)
     model.learn(100)
     monkeypatch.setattr(model.discriminator, "reward", lambda states: th.full((len(states), 1), 0.75))
-    batch = model.replay_buffer.sample(32)
-    monkeypatch.setattr(model.replay_buffer, "sample", lambda *args, **kwargs: batch)
+    # the replay rows of both gradient steps, drawn in one go by the fast loop
+    batch = model.replay_buffer.sample(64)
+    monkeypatch.setattr(model, "_sample_replay", lambda n_batches, batch_size: batch)
     targets = []
     original = model._td_target
 
-    def spy(data, rewards, next_values):
-        targets.append(rewards)
-        return original(data, rewards, next_values)
+    def spy(data, next_values):
+        targets.append(data.rewards)
+        return original(data, next_values)
 
     monkeypatch.setattr(model, "_td_target", spy)
     model.train(gradient_steps=2, batch_size=32)
-    assert len(targets) == 2
-    for rewards in targets:
-        th.testing.assert_close(rewards, (1 - reward_mix) * batch.rewards + reward_mix * 0.75)
+    assert [len(rewards) for rewards in targets] == [32, 32]
+    th.testing.assert_close(th.cat(targets), (1 - reward_mix) * batch.rewards + reward_mix * 0.75)
 
 
 def test_amp_discriminator_separates_expert_from_policy_states():

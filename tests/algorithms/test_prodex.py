@@ -18,7 +18,7 @@ from stable_baselines3.common.logger import configure
 from sb3_dex import DEX
 from sb3_dex.baselines import make_model
 from sb3_dex.benchmark.cells import PRODEX_AWR, preset_cells
-from sb3_dex.common.ddpg_family import preferred, q_values, smallest
+from sb3_dex.common.critics import preferred, q_values, smallest
 from sb3_dex.common.training import TrainLog
 from sb3_dex.estimators import action_distance
 from sb3_dex.export.exporter import DeployablePolicy

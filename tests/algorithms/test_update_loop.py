@@ -1,7 +1,9 @@
-"""The one update loop of DEX and the DDPG family: the fast loop's steps equal the reference loop's, and its
-minibatches, drawn all at once, have the distribution of SB3's one-at-a-time draws."""
+"""The two update loops of DEX, the DDPG family and the SAC family: the fast loop's steps equal the reference loop's,
+and its minibatches, drawn all at once, have the distribution of SB3's one-at-a-time draws."""
 
 from __future__ import annotations
+
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -12,8 +14,8 @@ from stable_baselines3.common.logger import configure
 
 from sb3_dex import DEX
 from sb3_dex.baselines import make_model
+from sb3_dex.baselines import sac as sac_module
 from sb3_dex.buffers import sample_minibatches
-from sb3_dex.common.ddpg_family import DDPGFamily
 from sb3_dex.common.training import TrainLog
 from sb3_dex.demos import collect_demonstrations
 
@@ -22,9 +24,9 @@ SMALL = dict(learning_starts=100, batch_size=32, buffer_size=5000, seed=0)
 DEMOS = dict(n_demos=3, demo_batch_size=32)
 
 
-def _warm_model(name: str, **kwargs) -> DDPGFamily:
-    """A model with 100 random steps stored and fresh optimisers (no update yet)."""
-    demos = DEMOS if name not in ("td3_norm", "ddpg_norm") else {}
+def _warm_model(name: str, **kwargs) -> Any:
+    """A model with 100 random steps stored and fresh optimisers (no update yet, AWAC's offline steps aside)."""
+    demos = DEMOS if name not in ("td3_norm", "ddpg_norm", "sac_norm") else {}
     model = make_model(name, gym.make(GOAL), policy_kwargs=dict(net_arch=[32, 32]), **SMALL, **demos, **kwargs)
     model.learn(100)
     model.set_logger(configure(None, []))
@@ -54,7 +56,7 @@ def test_fast_step_equals_reference_step_on_the_same_minibatches(name, kwargs):
     np.random.seed(1)
     th.manual_seed(1)
     batches = [reference._draw_minibatches(1, 32) for _ in range(3)]
-    fast._use_fused_optimizers()
+    fast._use_fused_optimizers([fast.actor.optimizer, fast.critic.optimizer])
     assert all(group["fused"] for group in fast.actor.optimizer.param_groups)
     target_clip = reference._critic_target_clip()
     for step, batch in enumerate(batches):
@@ -79,9 +81,10 @@ def test_fast_loop_learns_and_logs_the_same_keys_as_the_reference_loop():
     assert {"train/guidance_distance", "train/target_q_min", "train/target_q_max", "train/critic_loss"} <= logged["fast"]
 
 
-def test_bad_update_loop_is_refused():
+@pytest.mark.parametrize("name", ["dex", "sac_norm", "awac"])
+def test_bad_update_loop_is_refused(name):
     with pytest.raises(ValueError, match="update_loop must be 'fast' or 'reference', got 'turbo'"):
-        DEX("MultiInputPolicy", gym.make(GOAL), update_loop="turbo")
+        make_model(name, gym.make(GOAL), update_loop="turbo")
 
 
 # ------------------------------------------------------------------------------------------- sampling
@@ -156,3 +159,77 @@ def test_demo_minibatches_carry_the_next_demo_action(demo_buffer_model):
         np.testing.assert_allclose(samples.next_actions[:, 0].numpy(), (rows + 1) / 1000.0, atol=1e-6)
     finally:
         actions[:] = 0.5
+
+
+# ------------------------------------------------------------------------------------------- SAC family
+SAC_FAMILY = [("sac_norm", {}), ("sqil", {}), ("amp", {}), ("awac", dict(offline_steps=0))]
+
+
+@pytest.mark.parametrize("name, kwargs", SAC_FAMILY)
+def test_sac_family_fast_step_equals_reference_step_on_the_same_rounds(name, kwargs):
+    """The SAC family's steps read the same normalised states in both loops; fused Adam and the fused Polyak update
+    round differently from SB3's: equal to float tolerance."""
+    fast, reference = (_warm_model(name, update_loop=loop, **kwargs) for loop in ("fast", "reference"))
+    before = {key: value.clone() for key, value in reference.policy.state_dict().items()}
+    np.random.seed(1)
+    rounds = [reference._rounds(1, 32, TrainLog()) for _ in range(3)]
+    fast._use_fused_optimizers(fast._optimizers())
+    assert all(group["fused"] for group in fast.critic.optimizer.param_groups)
+    for step, step_rounds in enumerate(rounds):
+        for model in (fast, reference):
+            th.manual_seed(step)  # the same reparameterised actions for both
+            for data in step_rounds:
+                model._update_step(data, TrainLog())
+            model._update_targets()
+    after_fast, after_reference = fast.policy.state_dict(), reference.policy.state_dict()
+    moved = [key for key in before if not th.equal(before[key], after_reference[key])]
+    assert any(key.startswith("actor.") for key in moved) and any(key.startswith("critic_target.") for key in moved)
+    for key, value in after_reference.items():
+        th.testing.assert_close(after_fast[key], value, rtol=1e-4, atol=1e-6)
+
+
+@pytest.mark.parametrize("name, kwargs", SAC_FAMILY)
+def test_sac_family_fast_loop_draws_every_round_of_a_call_at_once(name, kwargs):
+    """One draw for all gradient steps of a ``train()`` call, each step getting its own rows; same logged keys as the
+    reference loop."""
+    logged = {}
+    for loop in ("fast", "reference"):
+        model = _warm_model(name, update_loop=loop, **kwargs)
+        draws = []
+        original = model._rounds
+
+        def counting(n_batches, batch_size, log, original=original, draws=draws):
+            draws.append(n_batches)
+            return original(n_batches, batch_size, log)
+
+        model._rounds = counting
+        steps = []
+        model._update_step = lambda data, log, steps=steps: steps.append(len(data.rewards))
+        model.train(gradient_steps=5, batch_size=32)
+        assert draws == ([5] if loop == "fast" else [1] * 5)
+        assert len(steps) == 5 * (2 if name == "sqil" else 1) and set(steps) == {32}
+        del model._rounds, model._update_step
+        model.learn(150, reset_num_timesteps=False)
+        logged[loop] = {key for key in model.logger.name_to_value if key.startswith("train/")}
+    assert logged["fast"] == logged["reference"] and "train/critic_loss" in logged["fast"]
+
+
+def test_fast_draws_come_in_chunks_of_at_most_draw_chunk(monkeypatch):
+    """AWAC's 25 000 offline steps would not fit in memory as one draw."""
+    model = _warm_model("sac_norm")
+    monkeypatch.setattr(sac_module, "DRAW_CHUNK", 4)
+    sizes = []
+
+    def draw(n_batches):
+        sizes.append(n_batches)
+        return [th.arange(n_batches * 3)]
+
+    steps = [rows for (rows,) in model._minibatches(10, draw)]
+    assert sizes == [4, 4, 2]
+    assert [len(rows) for rows in steps] == [3] * 10
+    assert th.equal(th.cat(steps), th.cat([th.arange(12), th.arange(12), th.arange(6)]))
+
+
+def test_agent_minibatches_hold_no_demos(demo_buffer_model):
+    samples = demo_buffer_model.replay_buffer.sample_agent_minibatches(50, 32)
+    assert samples.actions.shape == (50 * 32, 3) and not _from_demos(samples.actions).any()
