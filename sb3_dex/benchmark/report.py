@@ -1085,7 +1085,7 @@ def write_report(folders: Sequence[Path], out: Path, command: str, reps: int = 2
     )
     dates = sorted(r["finished"][:10] for r in records)
     period = f"on {dates[0]}" if dates[0] == dates[-1] else f"between {dates[0]} and {dates[-1]}"
-    revisions = sorted({str(r.get("git_revision")) for r in records})
+    revisions = sorted({str(rev) for r in records for rev in (*r.get("earlier_revisions", ()), r.get("git_revision"))})
     wall = [r["wall_time_s"] for r in records]
     episodes = " or ".join(str(n) for n in sorted({r["cell"]["eval_episodes"] for r in records}))
     lines = [

@@ -113,6 +113,8 @@ def build_model(cell: Cell, env: gym.Env, demo_cache: Path | None) -> BaseAlgori
 def run_cell(cell: Cell, results: Path, demo_cache: Path | None = None) -> dict[str, Any]:
     """Train and evaluate ``cell``; write ``<results>/<cell>.json`` atomically and return the record."""
     started = time.time()
+    # read now: the checkout may move to another commit while the cell trains on the code it has imported
+    revisions = [git_revision()]
     partial = results / "partial" / cell.name
     progress_file = partial / "progress.json"
     env, eval_env = gym.make(cell.task), gym.make(cell.task)
@@ -122,7 +124,8 @@ def run_cell(cell: Cell, results: Path, demo_cache: Path | None = None) -> dict[
         model = build_model(cell, env, demo_cache)
         if progress_file.exists() and (partial / "model.zip").exists():
             try:
-                model, curve, elapsed_before = _resume(model, partial, env)
+                model, curve, elapsed_before, earlier = _resume(model, partial, env)
+                revisions = _parts_revisions(earlier, revisions[0])
             except CHECKPOINT_DAMAGE as exc:
                 # a checkpoint that cannot be read would fail the cell on every run: start it over instead
                 logger.warning("%s: the checkpoint in %s is damaged (%s); starting the cell over.", cell.name, partial, exc)
@@ -130,7 +133,8 @@ def run_cell(cell: Cell, results: Path, demo_cache: Path | None = None) -> dict[
 
         def checkpoint(trained: BaseAlgorithm, points: list[list[float]]) -> None:
             _save_checkpoint(trained, partial)
-            atomic_write_json(progress_file, {"curve": points, "wall_time_s": elapsed_before + time.time() - started})
+            progress = {"curve": points, "wall_time_s": elapsed_before + time.time() - started, "git_revisions": revisions}
+            atomic_write_json(progress_file, progress)
 
         remaining = cell.steps - (int(curve[-1][0]) if curve else 0)
         if remaining > 0:
@@ -140,14 +144,18 @@ def run_cell(cell: Cell, results: Path, demo_cache: Path | None = None) -> dict[
     finally:
         env.close()
         eval_env.close()
-    record = _record(cell, curve, elapsed_before + time.time() - started)
+    record = _record(cell, curve, elapsed_before + time.time() - started, revisions)
     atomic_write_json(result_path(results, cell), record)
     shutil.rmtree(partial, ignore_errors=True)
     return record
 
 
-def _record(cell: Cell, curve: list[list[float]], wall_time_s: float, **extra: Any) -> dict[str, Any]:
-    """A cell's result record."""
+def _record(
+    cell: Cell, curve: list[list[float]], wall_time_s: float, revisions: list[str | None], **extra: Any
+) -> dict[str, Any]:
+    """A cell's result record; ``revisions``: the commit each part of the run (one per resume) started from, the
+    last one being ``git_revision`` and the others ``earlier_revisions``."""
+    earlier = {"earlier_revisions": revisions[:-1]} if len(revisions) > 1 else {}
     return {
         "cell": cell.to_dict(),
         "score": curve[-1][1],
@@ -160,7 +168,8 @@ def _record(cell: Cell, curve: list[list[float]], wall_time_s: float, **extra: A
             "cpus": _cpus(),
             "torch_threads": th.get_num_threads(),
         },
-        "git_revision": git_revision(),
+        "git_revision": revisions[-1],
+        **earlier,
         "versions": package_versions(),
         **extra,
     }
@@ -175,6 +184,7 @@ def run_group(cells: Sequence[Cell], results: Path, demo_cache: Path | None = No
     ``progress.json`` then points to, so a killed group resumes from its last complete checkpoint.
     """
     started = time.time()
+    revisions = [git_revision()]
     partial = results / "partial" / group_name(cells)
     envs = [gym.make(cell.task) for cell in cells]
     eval_envs = [gym.make(cell.task) for cell in cells]
@@ -187,7 +197,8 @@ def run_group(cells: Sequence[Cell], results: Path, demo_cache: Path | None = No
         )
         if (partial / "progress.json").exists():
             try:
-                curves, elapsed_before, models = _resume_group(cells, group.models, partial, envs)
+                curves, elapsed_before, models, earlier = _resume_group(cells, group.models, partial, envs)
+                revisions = _parts_revisions(earlier, revisions[0])
                 group = Lockstep(models, vectorize=group.vectorize, streams=group.streams)
             except CHECKPOINT_DAMAGE as exc:
                 logger.warning(
@@ -203,7 +214,12 @@ def run_group(cells: Sequence[Cell], results: Path, demo_cache: Path | None = No
             folder = partial / f"step{step}"
             for cell, model in zip(cells, group.models, strict=True):
                 _save_checkpoint(model, folder / cell.name)
-            progress = {"step": step, "curves": curves, "wall_time_s": elapsed_before + time.time() - started}
+            progress = {
+                "step": step,
+                "curves": curves,
+                "wall_time_s": elapsed_before + time.time() - started,
+                "git_revisions": revisions,
+            }
             atomic_write_json(partial / "progress.json", progress)
             for old in partial.glob("step*"):
                 if old != folder:
@@ -224,7 +240,7 @@ def run_group(cells: Sequence[Cell], results: Path, demo_cache: Path | None = No
             env.close()
     origin = {"group": [cell.name for cell in cells], "vectorized": group.vectorize}
     records = [
-        _record(cell, curve, elapsed_before + time.time() - started, lockstep=origin)
+        _record(cell, curve, elapsed_before + time.time() - started, revisions, lockstep=origin)
         for cell, curve in zip(cells, curves, strict=True)
     ]
     for cell, record in zip(cells, records, strict=True):
@@ -241,23 +257,37 @@ def group_name(cells: Sequence[Cell]) -> str:
 
 def _resume_group(
     cells: Sequence[Cell], fresh: Sequence[BaseAlgorithm], partial: Path, envs: Sequence[gym.Env]
-) -> tuple[list[list[list[float]]], float, list[Any]]:
-    """The curves, wall time and models of a group's last complete checkpoint."""
+) -> tuple[list[list[list[float]]], float, list[Any], list[str | None]]:
+    """The curves, wall time, models and revisions of a group's last complete checkpoint."""
     progress = json.loads((partial / "progress.json").read_text())
     curves = progress["curves"]
     if not (isinstance(curves, list) and len(curves) == len(cells) and all(curve for curve in curves)):
         raise ValueError(f"progress.json holds no learning curve per run: {progress!r:.80}")
     folder = partial / f"step{int(progress['step'])}"
     models = [_load_checkpoint(model, folder / cell.name, env) for cell, model, env in zip(cells, fresh, envs, strict=True)]
-    return curves, float(progress["wall_time_s"]), models
+    return curves, float(progress["wall_time_s"]), models, _checkpoint_revisions(progress)
 
 
-def _resume(model: BaseAlgorithm, partial: Path, env: gym.Env) -> tuple[BaseAlgorithm, list[list[float]], float]:
-    """The model, learning curve and wall time of the cell's last checkpoint."""
+def _resume(
+    model: BaseAlgorithm, partial: Path, env: gym.Env
+) -> tuple[BaseAlgorithm, list[list[float]], float, list[str | None]]:
+    """The model, learning curve, wall time and revisions of the cell's last checkpoint."""
     progress = json.loads((partial / "progress.json").read_text())
     if not (isinstance(progress, dict) and isinstance(progress.get("curve"), list) and progress["curve"]):
         raise ValueError(f"progress.json holds no learning curve: {progress!r:.80}")
-    return _load_checkpoint(model, partial, env), progress["curve"], float(progress["wall_time_s"])
+    model = _load_checkpoint(model, partial, env)
+    return model, progress["curve"], float(progress["wall_time_s"]), _checkpoint_revisions(progress)
+
+
+def _checkpoint_revisions(progress: dict[str, Any]) -> list[str | None]:
+    """The revisions of the parts that wrote a checkpoint (``[None]``: a checkpoint that does not say)."""
+    revisions = progress.get("git_revisions")
+    return list(revisions) if isinstance(revisions, list) and revisions else [None]
+
+
+def _parts_revisions(earlier: list[str | None], revision: str | None) -> list[str | None]:
+    """The revisions of a resumed run's parts: the earlier ones, then this part's unless it is the same as the last."""
+    return earlier if earlier[-1] == revision else [*earlier, revision]
 
 
 def _save_checkpoint(model: BaseAlgorithm, folder: Path) -> None:

@@ -19,6 +19,7 @@ import pytest
 from small_models import TINY
 
 from sb3_dex.benchmark import Cell, make_cells, parse_seeds, parse_tasks, preset_cells
+from sb3_dex.benchmark import train as train_module
 from sb3_dex.benchmark.__main__ import _parse_setting
 from sb3_dex.benchmark.cells import PRODEX_AWR, Claim, preset_of, result_path
 from sb3_dex.benchmark.report import (
@@ -680,9 +681,17 @@ def test_published_results_are_the_report_of_the_committed_result_files():
     assert not results["other_settings"] or against_reference_table(results["other_settings"]) in published
 
 
+def _read_once(revision):
+    """A ``git_revision`` that answers once: the run must read its revision when it starts, not when it ends (the
+    checkout may have moved to another commit by then)."""
+    answers = iter([revision])
+    return lambda: next(answers)
+
+
 def test_an_interrupted_cell_resumes_from_its_last_checkpoint_without_a_warning(tmp_path, monkeypatch):
     """The cell is stopped right after its first checkpoint (mid-episode, as a kill would find it); the next run
-    continues from there, keeps the first evaluation, and does not warn about the episode the stop cut short."""
+    continues from there, keeps the first evaluation, and does not warn about the episode the stop cut short. The
+    record names the commit of each part."""
     cell = Cell(
         "td3_norm",
         "PointPickPlace-v0",
@@ -700,14 +709,19 @@ def test_an_interrupted_cell_resumes_from_its_last_checkpoint_without_a_warning(
         return True
 
     monkeypatch.setattr(_Evaluation, "_on_step", stop_after_the_first_checkpoint)
+    monkeypatch.setattr(train_module, "git_revision", _read_once("aaa"))
     with pytest.raises(KeyboardInterrupt):
         run_cell(cell, tmp_path)
     partial = tmp_path / "partial" / cell.name
-    first = json.loads((partial / "progress.json").read_text())["curve"]
+    progress = json.loads((partial / "progress.json").read_text())
+    first = progress["curve"]
     assert [point[0] for point in first] == [500] and (partial / "replay_buffer.pkl").exists()
+    assert progress["git_revisions"] == ["aaa"]
 
     monkeypatch.setattr(_Evaluation, "_on_step", checkpoint_on_step)
+    monkeypatch.setattr(train_module, "git_revision", _read_once("bbb"))
     with warnings.catch_warnings():
         warnings.filterwarnings("error", category=UserWarning, module="stable_baselines3")
         record = run_cell(cell, tmp_path)
     assert [point[0] for point in record["curve"]] == [500, 1000] and record["curve"][0] == first[0]
+    assert record["git_revision"] == "bbb" and record["earlier_revisions"] == ["aaa"]
