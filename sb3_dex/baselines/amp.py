@@ -233,7 +233,7 @@ class AMP(DemoLearningMixin, NormalizedSAC):
         # the discriminator sees states in the normalised space the SAC updates will use
         self._update_normalizer()
         log = TrainLog()
-        for demo, agent in self._minibatches(self.disc_gradient_steps, self._discriminator_batches):
+        for demo, agent in self._step_rounds(self.disc_gradient_steps, self._discriminator_batches):
             log.add(**self.discriminator.train_step(demo.observations, agent.observations))
         log.record(self.logger)
         super().train(gradient_steps, batch_size)

@@ -172,7 +172,7 @@ class AWAC(DemoLearningMixin, NormalizedSAC):
         """
         self._start_training(self._optimizers())
         log = TrainLog(prefix="offline_")
-        for (demo,) in self._minibatches(n_steps, self._offline_batches):
+        for (demo,) in self._step_rounds(n_steps, self._offline_batches):
             self._update_step(demo, log)
             self._update_targets()
         self._n_updates += n_steps

@@ -169,7 +169,7 @@ class NormalizedSAC(NormalizedOffPolicyMixin, SAC):
     def train(self, gradient_steps: int, batch_size: int = 128) -> None:
         self._start_training(self._optimizers())
         log = TrainLog()
-        rounds = self._minibatches(gradient_steps, lambda n_batches: self._rounds(n_batches, batch_size, log))
+        rounds = self._step_rounds(gradient_steps, lambda n_batches: self._rounds(n_batches, batch_size, log))
         for gradient_step, step_rounds in enumerate(rounds):
             for data in step_rounds:
                 self._update_step(data, log)
@@ -183,16 +183,10 @@ class NormalizedSAC(NormalizedOffPolicyMixin, SAC):
         from its own rewards."""
         return [self._as_states(self._sample_replay(n_batches, batch_size))]
 
-    def _minibatches(self, n_steps: int, draw: Callable[[int], list[Any]]) -> Iterator[list[Any]]:
+    def _step_rounds(self, n_steps: int, draw: Callable[[int], list[Any]]) -> Iterator[list[Any]]:
         """The rounds of each of ``n_steps`` gradient steps, where ``draw(n)`` gives those of ``n`` steps stacked
-        along the rows: drawn for all steps in one go (fast; at most :data:`DRAW_CHUNK` at a time), or one step at a
-        time as SB3 draws them (reference)."""
-        chunk = DRAW_CHUNK if self.update_loop == "fast" else 1
-        for start in range(0, n_steps, chunk):
-            n_batches = min(chunk, n_steps - start)
-            drawn = draw(n_batches)
-            for index in range(n_batches):
-                yield [minibatch_rows(rows, n_batches, index) for rows in drawn] if n_batches > 1 else drawn
+        along the rows (see :meth:`_minibatches`; at most :data:`DRAW_CHUNK` steps drawn at a time)."""
+        return self._minibatches(n_steps, draw, _step_rows, DRAW_CHUNK)
 
     # ------------------------------------------------------------------------------------- update steps
     def _update_step(self, data: Any, log: TrainLog) -> None:
@@ -270,3 +264,8 @@ class NormalizedSAC(NormalizedOffPolicyMixin, SAC):
             reset_num_timesteps=reset_num_timesteps,
             progress_bar=progress_bar,
         )
+
+
+def _step_rows(rounds: list[Any], n_batches: int, index: int) -> list[Any]:
+    """The rounds of gradient step ``index`` out of those of ``n_batches`` steps stacked along the rows."""
+    return [minibatch_rows(rows, n_batches, index) for rows in rounds]

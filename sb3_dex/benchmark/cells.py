@@ -145,11 +145,12 @@ SWEEPS: dict[str, tuple[list[str], list[str], list[int], dict[str, Any]]] = {
     "shard-b": (CORE, ECM, [0, 1, 2], {}),
     "shard-c": (OTHERS, ECM + PSM + BIPSM, [0, 1, 2], {}),
     "shard-d": (CORE + OTHERS, ECM + PSM + BIPSM, [3, 4], {}),
-    # Table II: the number of demonstrations
-    "table2": (["dex"], ECM + PSM + BIPSM, [0, 1, 2], {"n_demos": (10, 25, 50, 75, 100)}),
-    # Fig. 4: the guidance weight and the number of neighbours
-    "alpha": (["dex"], PSM + BIPSM, [0, 1, 2], {"overrides": [{"alpha": a} for a in (0.0, 1.0, 5.0, 10.0, 20.0)]}),
-    "k": (["dex"], PSM + BIPSM, [0, 1, 2], {"overrides": [{"k": k} for k in (1, 3, 5, 7, 9)]}),
+    # Table II (the number of demonstrations) and Fig. 4 (the guidance weight and the number of neighbours): the
+    # paper's own value (100 demos, α = 5, k = 5) is DEX's Table I run of shards (a) and (b), which the report reads
+    # into both, so these presets do not train it again
+    "table2": (["dex"], ECM + PSM + BIPSM, [0, 1, 2], {"n_demos": (10, 25, 50, 75)}),
+    "alpha": (["dex"], PSM + BIPSM, [0, 1, 2], {"overrides": [{"alpha": a} for a in (0.0, 1.0, 10.0, 20.0)]}),
+    "k": (["dex"], PSM + BIPSM, [0, 1, 2], {"overrides": [{"k": k} for k in (1, 3, 7, 9)]}),
     # sb3-dex's own method (docs/prodex.md), the bimanual tasks first
     "prodex": (["prodex"], BIPSM + PSM + ECM, [0, 1, 2], {}),
     "prodex-awr": (["prodex"], BIPSM + PSM + ECM, [0, 1, 2], {"overrides": [PRODEX_AWR]}),

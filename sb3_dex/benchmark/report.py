@@ -1114,7 +1114,15 @@ def write_report(folders: Sequence[Path], out: Path, command: str, reps: int = 2
         *comparison_sections(records, results, images, reps),
     ]
     if table2:
-        lines += ["", "## Table II: DEX with fewer demonstrations", "", table2]
+        lines += [
+            "",
+            "## Table II: DEX with fewer demonstrations",
+            "",
+            "DEX's success per task with each number of demonstrations (preset `table2`), mean ± std over seeds "
+            "(number of seeds), at Table I's env steps. The 100-demo row is DEX's Table I runs.",
+            "",
+            table2,
+        ]
     if notes:
         lines += ["", "## Notes", "", notes.strip()]
     with atomic_write(out.with_suffix(".md"), "w") as handle:

@@ -16,7 +16,8 @@ from the device inside the loop; ``"reference"`` reproduces SB3's TD3/DDPG + HER
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+import functools
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any, ClassVar, Literal
 
@@ -109,7 +110,8 @@ class DDPGFamily(NormalizedOffPolicyMixin, TD3):
     def train(self, gradient_steps: int, batch_size: int = 128) -> None:
         target_clip = self._prepare_train()
         log = TrainLog()
-        for batch in self._minibatches(gradient_steps, batch_size):
+        draw = functools.partial(self._draw_minibatches, batch_size=batch_size)
+        for batch in self._minibatches(gradient_steps, draw, lambda drawn, _, index: drawn.step(index)):
             self._n_updates += 1
             self._gradient_step(batch, target_clip, log)
         self._record_train(log)
@@ -235,14 +237,3 @@ class DDPGFamily(NormalizedOffPolicyMixin, TD3):
         self._soft_update()
         polyak_update(self.critic_batch_norm_stats, self.critic_batch_norm_stats_target, 1.0)
         polyak_update(self.actor_batch_norm_stats, self.actor_batch_norm_stats_target, 1.0)
-
-    # ------------------------------------------------------------------------------------------ sampling
-    def _minibatches(self, gradient_steps: int, batch_size: int) -> Iterator[Minibatch]:
-        """The minibatch of each gradient step: all drawn in one go (fast), or one at a time as SB3 draws them."""
-        if self.update_loop == "fast":
-            drawn = self._draw_minibatches(gradient_steps, batch_size)
-            for index in range(gradient_steps):
-                yield drawn.step(index)
-        else:
-            for _ in range(gradient_steps):
-                yield self._draw_minibatches(1, batch_size)

@@ -36,8 +36,8 @@ import inspect
 import logging
 import os
 import pathlib
-from collections.abc import Iterable
-from typing import Any, ClassVar, Literal
+from collections.abc import Callable, Iterable, Iterator
+from typing import Any, ClassVar, Literal, TypeVar
 
 import numpy as np
 import torch as th
@@ -56,6 +56,8 @@ from sb3_dex.fileio import atomic_write
 
 TargetClip = Literal["auto"] | tuple[float, float] | None
 UpdateLoop = Literal["fast", "reference"]
+#: what the minibatches of one or more gradient steps are drawn as (a ``Minibatch``, a list of sample batches)
+Drawn = TypeVar("Drawn")
 
 logger = logging.getLogger("sb3_dex")
 _said = {"cpu": False}
@@ -268,6 +270,23 @@ class NormalizedOffPolicyMixin:
         else:
             with th.no_grad():
                 th._foreach_lerp_(self._target_parameters, self._online_parameters, self.tau)
+
+    def _minibatches(
+        self,
+        n_steps: int,
+        draw: Callable[[int], Drawn],
+        take: Callable[[Drawn, int, int], Drawn],
+        chunk: int | None = None,
+    ) -> Iterator[Drawn]:
+        """The data of each of ``n_steps`` gradient steps: ``draw(n)`` gives that of ``n`` steps stacked along the rows,
+        ``take(drawn, n, i)`` the ``i``-th step's part of it. Drawn for all steps in one go (fast; at most ``chunk``
+        steps at a time, so that the rows fit in memory), or one step at a time as SB3 draws it (reference)."""
+        size = max(chunk or n_steps, 1) if self.update_loop == "fast" else 1
+        for start in range(0, n_steps, size):
+            n_batches = min(size, n_steps - start)
+            drawn = draw(n_batches)
+            for index in range(n_batches):
+                yield take(drawn, n_batches, index) if n_batches > 1 else drawn
 
     def _sample_replay(self, n_batches: int, batch_size: int) -> Samples:
         """``n_batches`` replay minibatches stacked along the rows: all drawn in one go (fast), or SB3's one

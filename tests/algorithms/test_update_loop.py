@@ -224,7 +224,7 @@ def test_fast_draws_come_in_chunks_of_at_most_draw_chunk(monkeypatch):
         sizes.append(n_batches)
         return [th.arange(n_batches * 3)]
 
-    steps = [rows for (rows,) in model._minibatches(10, draw)]
+    steps = [rows for (rows,) in model._step_rounds(10, draw)]
     assert sizes == [4, 4, 2]
     assert [len(rows) for rows in steps] == [3] * 10
     assert th.equal(th.cat(steps), th.cat([th.arange(12), th.arange(12), th.arange(6)]))

@@ -226,7 +226,10 @@ def test_cells_and_presets():
     assert len(cells) == 16 and len({c.name for c in cells}) == 16
     assert Cell.from_dict(cells[3].to_dict()) == cells[3]
     assert len(preset_cells("shard-a")) == 3 * 6 * 3
-    assert {c.n_demos for c in preset_cells("table2")} == {10, 25, 50, 75, 100}
+    # the paper's values (100 demos, α = 5, k = 5) are Table I's DEX runs, not trained again
+    assert {c.n_demos for c in preset_cells("table2")} == {10, 25, 50, 75} and len(preset_cells("table2")) == 4 * 10 * 3
+    assert {dict(c.overrides)["alpha"] for c in preset_cells("alpha")} == {0.0, 1.0, 10.0, 20.0}
+    assert {dict(c.overrides)["k"] for c in preset_cells("k")} == {1, 3, 7, 9} and len(preset_cells("k")) == 4 * 6 * 3
     assert parse_tasks("psm,BiPegTransfer-v0") == [
         "NeedleReach-v0",
         "GauzeRetrieve-v0",
