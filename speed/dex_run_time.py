@@ -111,7 +111,7 @@ def main() -> None:
     clock.wrap(model.env, "step", "env stepping")
     clock.wrap(model, "_sample_action", "action selection")
     clock.wrap(model, "train", "updates")
-    for draw in ("_draw_minibatches", "_sample_demo_batch"):
+    for draw in ("_draw_minibatches", "_sample_demos"):
         if hasattr(model, draw):
             clock.wrap(model, draw, "minibatch drawing")
     clock.wrap(evaluation, "_on_step", "evaluation")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from typing import Any, Literal
 
 import torch as th
@@ -10,6 +11,7 @@ from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 
 from sb3_dex.baselines.ddpgbc import DDPGBC
+from sb3_dex.buffers import minibatch_rows
 from sb3_dex.common.demo_learning import DemoSource
 from sb3_dex.common.off_policy import TargetClip, UpdateLoop
 from sb3_dex.common.policies import DEXPolicy
@@ -156,9 +158,9 @@ class CoL(DDPGBC):
         """
         self.policy.set_training_mode(True)
         loss: float | th.Tensor = float("nan")
-        for _ in range(n_steps):
-            demo = self._sample_demo_batch()
-            loss = optimize(self.actor.optimizer, action_distance(self.actor(demo.observations), demo.actions).mean())
+        draw = functools.partial(self._sample_demos, batch_size=self.demo_batch_size, next_actions=False)
+        for demo in self._minibatches(n_steps, draw, minibatch_rows):
+            loss = optimize(self.actor.optimizer, action_distance(self.actor.mu(demo.observations), demo.actions).mean())
         self.actor_target.load_state_dict(self.actor.state_dict())
         self._pretrained = True
         self.logger.record("train/pretrain_bc_loss", loss)

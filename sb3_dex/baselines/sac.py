@@ -23,10 +23,6 @@ from sb3_dex.common.training import TrainLog, optimize
 
 SelfNormalizedSAC = TypeVar("SelfNormalizedSAC", bound="NormalizedSAC")
 
-#: the most gradient steps whose minibatches the fast loop draws in one go (AWAC's 25 000 offline steps come in
-#: pieces of this many, so that their rows fit in memory)
-DRAW_CHUNK = 1000
-
 
 class NormalizedSAC(NormalizedOffPolicyMixin, SAC):
     """
@@ -185,8 +181,8 @@ class NormalizedSAC(NormalizedOffPolicyMixin, SAC):
 
     def _step_rounds(self, n_steps: int, draw: Callable[[int], list[Any]]) -> Iterator[list[Any]]:
         """The rounds of each of ``n_steps`` gradient steps, where ``draw(n)`` gives those of ``n`` steps stacked
-        along the rows (see :meth:`_minibatches`; at most :data:`DRAW_CHUNK` steps drawn at a time)."""
-        return self._minibatches(n_steps, draw, _step_rows, DRAW_CHUNK)
+        along the rows (see :meth:`_minibatches`)."""
+        return self._minibatches(n_steps, draw, _step_rows)
 
     # ------------------------------------------------------------------------------------- update steps
     def _update_step(self, data: Any, log: TrainLog) -> None:

@@ -56,7 +56,7 @@ class DemoLearningMixin(NormalizedOffPolicyMixin):
     :param demo_seed: seed of the demo collection (default: the model's seed, else 0)
     :param demo_cache_dir: folder of the demo cache (default ``$SB3_DEX_CACHE_DIR`` or ``~/.cache/sb3_dex/demos``)
     :param trust_demo_file: allow pickle when reading SurRoL-style demo files (only for files you trust)
-    :param demo_batch_size: size of the demo minibatches (:meth:`_sample_demo_batch`)
+    :param demo_batch_size: size of the demo minibatches (:meth:`_sample_demos`)
     :param kwargs: the keyword arguments of the algorithm's constructor
     """
 
@@ -236,15 +236,6 @@ class DemoLearningMixin(NormalizedOffPolicyMixin):
         if not getattr(env, "single_instance_per_process", False):
             return None
         return TimeLimit(env, spec.max_episode_steps) if spec.max_episode_steps else env
-
-    def _sample_demo_batch(self) -> Any:
-        """A HER-relabelled batch of ``demo_batch_size`` transitions drawn from every demo transition."""
-        assert self.replay_buffer is not None
-        return self.replay_buffer.sample_demos(
-            self.demo_batch_size,
-            env=self._vec_normalize_env,
-            next_actions=False,
-        )
 
     def _sample_demos(self, n_batches: int, batch_size: int, next_actions: bool) -> Any:
         """``n_batches`` demo minibatches stacked along the rows, HER-relabelled like agent data (with the next demo

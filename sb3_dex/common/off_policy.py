@@ -58,6 +58,9 @@ TargetClip = Literal["auto"] | tuple[float, float] | None
 UpdateLoop = Literal["fast", "reference"]
 #: what the minibatches of one or more gradient steps are drawn as (a ``Minibatch``, a list of sample batches)
 Drawn = TypeVar("Drawn")
+#: the most gradient steps whose minibatches the fast loop draws in one go (AWAC's 25 000 offline steps come in
+#: pieces of this many, so that their rows fit in memory)
+DRAW_CHUNK = 1000
 
 logger = logging.getLogger("sb3_dex")
 _said = {"cpu": False}
@@ -276,12 +279,11 @@ class NormalizedOffPolicyMixin:
         n_steps: int,
         draw: Callable[[int], Drawn],
         take: Callable[[Drawn, int, int], Drawn],
-        chunk: int | None = None,
     ) -> Iterator[Drawn]:
         """The data of each of ``n_steps`` gradient steps: ``draw(n)`` gives that of ``n`` steps stacked along the rows,
-        ``take(drawn, n, i)`` the ``i``-th step's part of it. Drawn for all steps in one go (fast; at most ``chunk``
-        steps at a time, so that the rows fit in memory), or one step at a time as SB3 draws it (reference)."""
-        size = max(chunk or n_steps, 1) if self.update_loop == "fast" else 1
+        ``take(drawn, n, i)`` the ``i``-th step's part of it. Drawn for all steps in one go (fast; at most
+        :data:`DRAW_CHUNK` steps at a time), or one step at a time as SB3 draws it (reference)."""
+        size = DRAW_CHUNK if self.update_loop == "fast" else 1
         for start in range(0, n_steps, size):
             n_batches = min(size, n_steps - start)
             drawn = draw(n_batches)

@@ -14,8 +14,8 @@ from stable_baselines3.common.logger import configure
 
 from sb3_dex import DEX
 from sb3_dex.baselines import make_model
-from sb3_dex.baselines import sac as sac_module
 from sb3_dex.buffers import sample_minibatches
+from sb3_dex.common import off_policy
 from sb3_dex.common.training import TrainLog
 from sb3_dex.demos import collect_demonstrations
 
@@ -217,7 +217,7 @@ def test_sac_family_fast_loop_draws_every_round_of_a_call_at_once(name, kwargs):
 def test_fast_draws_come_in_chunks_of_at_most_draw_chunk(monkeypatch):
     """AWAC's 25 000 offline steps would not fit in memory as one draw."""
     model = _warm_model("sac_norm")
-    monkeypatch.setattr(sac_module, "DRAW_CHUNK", 4)
+    monkeypatch.setattr(off_policy, "DRAW_CHUNK", 4)
     sizes = []
 
     def draw(n_batches):
@@ -233,3 +233,21 @@ def test_fast_draws_come_in_chunks_of_at_most_draw_chunk(monkeypatch):
 def test_agent_minibatches_hold_no_demos(demo_buffer_model):
     samples = demo_buffer_model.replay_buffer.sample_agent_minibatches(50, 32)
     assert samples.actions.shape == (50 * 32, 3) and not _from_demos(samples.actions).any()
+
+
+@pytest.mark.parametrize("loop", ["fast", "reference"])
+def test_col_pretraining_draws_its_demo_batches_as_its_loop_does(loop):
+    model = _warm_model("col", update_loop=loop)
+    draws = []
+    sample_demos = model._sample_demos
+
+    def counting(n_batches, batch_size, next_actions):
+        draws.append((n_batches, batch_size, next_actions))
+        return sample_demos(n_batches, batch_size, next_actions)
+
+    model._sample_demos = counting
+    before = {key: value.clone() for key, value in model.actor.state_dict().items()}
+    model.pretrain_actor(5)
+    batch = (model.demo_batch_size, False)
+    assert draws == ([(5, *batch)] if loop == "fast" else [(1, *batch)] * 5)
+    assert any(not th.equal(value, model.actor.state_dict()[key]) for key, value in before.items())
