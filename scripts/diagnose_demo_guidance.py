@@ -81,9 +81,9 @@ def _grasp_state(env: Any) -> tuple[int, bool]:
     return grasp.holder, grasp.weld is not None
 
 
-def _needle_pick(env: Any, info: dict[str, Any]) -> Phases:
+def _pick(env: Any, info: dict[str, Any]) -> Phases:
     holder, welded = _grasp_state(env)
-    # the weld forms once the held needle is 5 mm above where it settled: the lift
+    # the weld forms once the held object is lifted a few millimetres above where it settled: the lift
     return {"grasp": holder == 0, "lift": holder == 0 and welded, "at_goal": bool(info["is_success"])}
 
 
@@ -110,7 +110,9 @@ def _bi_peg_transfer(env: Any, info: dict[str, Any]) -> Phases:
 
 
 PROBES = {
-    "NeedlePick-v0": Probe(("grasp", "lift", "at_goal"), _needle_pick),
+    "NeedlePick-v0": Probe(("grasp", "lift", "at_goal"), _pick),
+    "GauzeRetrieve-v0": Probe(("grasp", "lift", "at_goal"), _pick),
+    "PegTransfer-v0": Probe(("grasp", "lift", "at_goal"), _pick),
     "NeedleRegrasp-v0": Probe(("psm2_contact", "psm1_released", "psm2_holds", "at_goal"), _needle_regrasp),
     "BiPegTransfer-v0": Probe(("psm2_grasp", "lift", "handover", "placed"), _bi_peg_transfer),
 }

@@ -31,7 +31,7 @@ from diagnose_demo_guidance import PROBES, run_episode, summarise
 
 import surgical_envs  # noqa: F401  (registers the task ids)
 from sb3_dex.baselines import ALGORITHMS
-from sb3_dex.common.ddpg_family import preferred
+from sb3_dex.common.critics import preferred
 
 Policy = Callable[[dict[str, np.ndarray], np.ndarray], np.ndarray]
 

@@ -1,0 +1,41 @@
+"""The phase readers of the diagnosis scripts (``scripts/diagnose_demo_guidance.py``, ``scripts/probe_phases.py``,
+``scripts/bc_stability.py``): every phase of a task is seen along its scripted expert's episodes, and none along
+random actions of a single-arm task."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import surgical_envs  # noqa: F401  (registers the task ids)
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))
+from diagnose_demo_guidance import PROBES, run_episode
+
+SEEDS = (1_000_000, 1_000_001)
+
+
+@pytest.mark.parametrize("env_id", sorted(PROBES))
+def test_the_expert_passes_every_phase_in_task_order(env_id):
+    env = gym.make(env_id)
+    episodes = [run_episode(env, seed, PROBES[env_id], lambda obs, expert: expert, None) for seed in SEEDS]
+    for name in PROBES[env_id].names:
+        assert any(episode["phases"][name] for episode in episodes), name
+    for episode in episodes:
+        assert episode["phases"][PROBES[env_id].names[-1]] == episode["success"]
+
+
+@pytest.mark.parametrize("env_id", ["NeedlePick-v0", "GauzeRetrieve-v0", "PegTransfer-v0"])
+def test_random_actions_pass_no_phase_of_a_pick(env_id):
+    env = gym.make(env_id)
+    rng = np.random.default_rng(0)
+
+    def random(obs, expert):
+        return rng.uniform(-1, 1, expert.shape).astype(np.float32)
+
+    episode = run_episode(env, SEEDS[0], PROBES[env_id], random, None)
+    assert not any(episode["phases"].values())
