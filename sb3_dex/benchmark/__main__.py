@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import dataclasses
 import importlib.util
 import inspect
 import json
@@ -24,40 +25,54 @@ import shlex
 import sys
 from pathlib import Path
 
-from sb3_dex.benchmark.cells import SWEEPS, Cell, make_cells, parse_seeds, parse_tasks, preset_cells
+from sb3_dex.benchmark.cells import (
+    EVAL_EPISODES,
+    EVAL_EVERY,
+    SWEEPS,
+    Cell,
+    make_cells,
+    parse_seeds,
+    parse_tasks,
+    preset_cells,
+)
 from sb3_dex.benchmark.runner import cpu_count, run_sweep, status
 from sb3_dex.common.checks import check_env_id, check_int, import_modules, int_arg
 from sb3_dex.fileio import check_writable_folder
 
 
 def _cells(args: argparse.Namespace) -> list[Cell]:
-    """The cells the arguments describe, every name and number checked (ValueError naming the argument)."""
+    """The cells the arguments describe, every name and number checked (ValueError naming the argument).
+
+    With ``--preset``, ``--algos``/``--tasks``/``--seeds`` select among the preset's cells and ``--set``,
+    ``--eval-every`` and ``--eval-episodes`` apply on top of each of them (``--set`` over the preset's own settings);
+    its demo counts are the preset's."""
     algos = _algos(args.algos) if args.algos else None
     tasks = _tasks(args.tasks, args.gym_packages) if args.tasks else None
     seeds = _seeds(args.seeds) if args.seeds else None
+    given = dict(eval_every=args.eval_every, eval_episodes=args.eval_episodes)
+    evaluation = {key: value for key, value in given.items() if value is not None}
     if args.preset:
-        cells = preset_cells(args.preset, steps=args.steps)
+        if args.n_demos is not None:
+            raise ValueError(f"--n-demos cannot be combined with --preset: {args.preset} sets the demo counts itself")
         cells = [
             c
-            for c in cells
+            for c in preset_cells(args.preset, steps=args.steps)
             if (algos is None or c.algo in algos) and (tasks is None or c.task in tasks) and (seeds is None or c.seed in seeds)
         ]
+        overrides = _settings(args.set, sorted({c.algo for c in cells}))
+        # a --set of a key the preset varies (alpha over --preset alpha) leaves one cell of each such group
+        cells = list(
+            dict.fromkeys(
+                dataclasses.replace(c, overrides=tuple(sorted({**dict(c.overrides), **overrides}.items())), **evaluation)
+                for c in cells
+            )
+        )
     elif not (algos and tasks and seeds):
         raise ValueError("give --preset, or all of --algos, --tasks and --seeds")
     else:
-        n_demos = [check_int("--n-demos", _integer("--n-demos", n), minimum=1) for n in args.n_demos.split(",")]
-        overrides = dict(_parse_setting(text) for text in args.set)
-        _check_settings(overrides, algos)
-        cells = make_cells(
-            algos,
-            tasks,
-            seeds,
-            steps=args.steps,
-            n_demos=n_demos,
-            overrides=[overrides],
-            eval_every=args.eval_every,
-            eval_episodes=args.eval_episodes,
-        )
+        n_demos = [check_int("--n-demos", _integer("--n-demos", n), minimum=1) for n in (args.n_demos or "100").split(",")]
+        overrides = _settings(args.set, algos)
+        cells = make_cells(algos, tasks, seeds, steps=args.steps, n_demos=n_demos, overrides=[overrides], **evaluation)
     if not cells:
         raise ValueError("no cell matches: --algos, --tasks and --seeds select nothing of the preset")
     return cells
@@ -117,10 +132,11 @@ def _parse_setting(text: str) -> tuple[str, object]:
         return key, value
 
 
-def _check_settings(overrides: dict[str, object], algos: list[str]) -> None:
-    """Every ``--set`` key must be a constructor argument of every algorithm of the sweep."""
+def _settings(texts: list[str], algos: list[str]) -> dict[str, object]:
+    """The ``--set`` values; every key must be a constructor argument of every algorithm of the sweep."""
     from sb3_dex.baselines import PRESETS as ALGORITHM_PRESETS
 
+    overrides = dict(_parse_setting(text) for text in texts)
     for algo in algos:
         accepted = inspect.signature(ALGORITHM_PRESETS[algo][0].__init__).parameters
         if any(parameter.kind is inspect.Parameter.VAR_KEYWORD for parameter in accepted.values()):
@@ -128,6 +144,7 @@ def _check_settings(overrides: dict[str, object], algos: list[str]) -> None:
         unknown = sorted(set(overrides) - set(accepted))
         if unknown:
             raise ValueError(f"--set {', '.join(unknown)}: not an argument of {algo} ({ALGORITHM_PRESETS[algo][0].__name__})")
+    return overrides
 
 
 def _check_report(args: argparse.Namespace) -> None:
@@ -163,15 +180,16 @@ def main(argv: list[str] | None = None) -> int:
         cmd.add_argument("--tasks", help="psm, bipsm, ecm, all, or comma-separated env ids")
         cmd.add_argument("--seeds", help="e.g. 0-4 or 0,3")
         cmd.add_argument("--steps", type=int_arg(1), default=100_000, help="env steps per run (default 100000)")
-        cmd.add_argument("--n-demos", default="100", help="comma-separated demo counts (default 100)")
-        cmd.add_argument("--eval-every", type=int_arg(1), default=10_000, help="env steps between evaluations")
-        cmd.add_argument("--eval-episodes", type=int_arg(1), default=20, help="episodes per evaluation")
+        cmd.add_argument("--n-demos", help="comma-separated demo counts (default 100; a preset sets its own)")
+        cmd.add_argument("--eval-every", type=int_arg(1), help=f"env steps between evaluations (default {EVAL_EVERY})")
+        cmd.add_argument("--eval-episodes", type=int_arg(1), help=f"episodes per evaluation (default {EVAL_EPISODES})")
         cmd.add_argument(
             "--set",
             action="append",
             default=[],
             metavar="KEY=VALUE",
-            help="constructor argument overriding the algorithm preset (repeatable), e.g. --set alpha=1.0",
+            help="constructor argument overriding the algorithm preset, and a sweep preset's own settings "
+            "(repeatable), e.g. --set alpha=1.0",
         )
         cmd.add_argument("--results", type=Path, default=Path("results"), help="results folder (default results/)")
         cmd.add_argument("--gym-packages", nargs="*", default=[], help="extra modules to import (they register envs)")

@@ -24,6 +24,7 @@ from stable_baselines3 import TD3
 from sb3_dex import DEX
 from sb3_dex.baselines import ALGORITHMS
 from sb3_dex.benchmark import __main__ as benchmark_cli
+from sb3_dex.benchmark import preset_cells
 from sb3_dex.common.checks import check_int, check_real
 from sb3_dex.demos import (
     DemoEnvMismatchError,
@@ -459,6 +460,54 @@ def test_benchmark_cli_refuses_bad_arguments_before_workers_start(tmp_path, monk
         benchmark_cli.main([*_option(SWEEP, option, value), "--results", str(tmp_path)])
     assert exit_.value.code == 2
     assert message in capsys.readouterr().err
+
+
+def test_benchmark_cli_refuses_demo_counts_beside_a_preset_and_set_values_unknown_to_its_methods(
+    tmp_path, monkeypatch, capsys
+):
+    monkeypatch.setattr(benchmark_cli, "run_sweep", lambda *a, **k: pytest.fail("workers started"))
+    for extra, message in (
+        (["--n-demos", "10"], "--n-demos cannot be combined with --preset: table2 sets the demo counts itself"),
+        (["--set", "k=3"], "--set k: not an argument of ddpgbc"),
+    ):
+        preset = "table2" if extra[0] == "--n-demos" else "shard-a"
+        with pytest.raises(SystemExit) as exit_:
+            benchmark_cli.main(["run", "--preset", preset, *extra, "--results", str(tmp_path)])
+        assert exit_.value.code == 2
+        assert message in capsys.readouterr().err
+
+
+def test_benchmark_cli_lays_set_and_evaluation_options_over_a_preset(tmp_path, monkeypatch):
+    """Each selected cell of the preset keeps its own settings and takes the options on top, none silently dropped."""
+    ran: list = []
+    monkeypatch.setattr(benchmark_cli, "run_sweep", lambda cells, results, **kwargs: ran.extend(cells) or [])
+    argv = ["run", "--preset", "prodex-awr", "--tasks", "GauzeRetrieve-v0", "--seeds", "0", "--results", str(tmp_path)]
+    extra = ["--set", 'policy_kwargs={"n_critics": 1}', "--set", "advantage_temperature=2.0", "--eval-episodes", "5"]
+    assert benchmark_cli.main([*argv, *extra]) == 0
+    (preset,) = [c for c in preset_cells("prodex-awr") if c.task == "GauzeRetrieve-v0" and c.seed == 0]
+    (cell,) = ran
+    settings = dict(preset.overrides) | {"policy_kwargs": {"n_critics": 1}, "advantage_temperature": 2.0}
+    assert dict(cell.overrides) == settings and cell.eval_episodes == 5 and cell.eval_every == preset.eval_every
+    ran.clear()
+    assert (
+        benchmark_cli.main(
+            [
+                "run",
+                "--preset",
+                "alpha",
+                "--tasks",
+                "NeedlePick-v0",
+                "--seeds",
+                "0",
+                "--set",
+                "alpha=1.0",
+                "--results",
+                str(tmp_path),
+            ]
+        )
+        == 0
+    )
+    assert [dict(c.overrides) for c in ran] == [{"alpha": 1.0}]
 
 
 def test_benchmark_cli_refuses_an_unwritable_results_folder(tmp_path, monkeypatch, capsys):
