@@ -232,6 +232,8 @@ class AMP(DemoLearningMixin, NormalizedSAC):
     def train(self, gradient_steps: int, batch_size: int = 128) -> None:
         # the discriminator sees states in the normalised space the SAC updates will use
         self._update_normalizer()
+        if self.update_loop == "fast":
+            self._use_fused_optimizers([self.discriminator.optimizer])
         log = TrainLog()
         for demo, agent in self._step_rounds(self.disc_gradient_steps, self._discriminator_batches):
             log.add(**self.discriminator.train_step(demo.observations, agent.observations))

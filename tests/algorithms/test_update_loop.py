@@ -81,6 +81,27 @@ def test_fast_loop_learns_and_logs_the_same_keys_as_the_reference_loop():
     assert {"train/guidance_distance", "train/target_q_min", "train/target_q_max", "train/critic_loss"} <= logged["fast"]
 
 
+def _adam_optimizers(model: Any) -> list[th.optim.Optimizer]:
+    found = [value for value in vars(model).values() if isinstance(value, th.optim.Adam)]
+    for module in (model.policy, getattr(model, "discriminator", None)):
+        if module is not None:
+            found += [sub.optimizer for sub in module.modules() if isinstance(getattr(sub, "optimizer", None), th.optim.Adam)]
+    return found
+
+
+@pytest.mark.parametrize("name", ["dex", "ddpgbc", "sac_norm", "amp"])
+def test_fast_loop_steps_every_adam_optimiser_with_the_fused_kernel(name):
+    """AMP's discriminator included: its optimiser steps as often as the critics'."""
+    fused = {}
+    for loop in ("fast", "reference"):
+        model = _warm_model(name, update_loop=loop)
+        model.train(gradient_steps=2, batch_size=32)
+        optimizers = _adam_optimizers(model)
+        assert len(optimizers) >= (3 if name == "amp" else 2)
+        fused[loop] = {bool(group.get("fused")) for optimizer in optimizers for group in optimizer.param_groups}
+    assert fused == {"fast": {True}, "reference": {False}}
+
+
 @pytest.mark.parametrize("name", ["dex", "sac_norm", "awac"])
 def test_bad_update_loop_is_refused(name):
     with pytest.raises(ValueError, match="update_loop must be 'fast' or 'reference', got 'turbo'"):
