@@ -1,6 +1,6 @@
 """Which task phases a saved model's policies reach: its actor, the actor's Polyak-averaged target network, its
-expert estimate acting alone, and the action the critic prefers of actor and estimate (ProDEX's acting rule), on the
-benchmark's evaluation episodes.
+expert estimate acting alone, the action the critic prefers of actor and estimate (ProDEX's acting rule), and the
+policy it deploys (``model.predict``, which the benchmark evaluates), on the benchmark's evaluation episodes.
 
 Reads a model saved by ``model.save`` (a benchmark checkpoint ``results/<sweep>/partial/<cell>/model.zip`` too) and,
 for the estimate, the replay buffer saved beside it (it holds the demonstrations). Each policy runs the same
@@ -37,8 +37,8 @@ Policy = Callable[[dict[str, np.ndarray], np.ndarray], np.ndarray]
 
 
 def policies(model: Any) -> dict[str, Policy]:
-    """The actor, its Polyak-averaged target, the expert estimate and the critic's choice between actor and estimate,
-    as ``policy(obs, expert_action)``."""
+    """The actor, its Polyak-averaged target, the expert estimate, the critic's choice between actor and estimate and
+    the deployed policy, as ``policy(obs, expert_action)``."""
 
     def states(obs: dict[str, np.ndarray]) -> th.Tensor:
         tensor, _ = model.policy.obs_to_tensor(obs)
@@ -64,6 +64,7 @@ def policies(model: Any) -> dict[str, Policy]:
         "actor target": act(model.actor_target.mu),
         "estimate": act(estimate),
         "critic's choice": act(lambda state: preferred(model.critic, state, model.actor.mu(state), estimate(state))[0]),
+        "deployed": lambda obs, expert_action: model.predict(obs, deterministic=True)[0],
     }
 
 
