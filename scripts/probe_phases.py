@@ -1,6 +1,7 @@
 """Which task phases a saved model's policies reach: its actor, the actor's Polyak-averaged target network, its
 expert estimate acting alone, the action the critic prefers of actor and estimate (ProDEX's acting rule), and the
-policy it deploys (``model.predict``, which the benchmark evaluates), on the benchmark's evaluation episodes.
+policy it deploys (``model.predict``, which the benchmark evaluates), on the benchmark's evaluation episodes; and the
+scale of its critic's values on the demonstrations and on replay minibatches (a collapsing critic shows there first).
 
 Reads a model saved by ``model.save`` (a benchmark checkpoint ``results/<sweep>/partial/<cell>/model.zip`` too) and,
 for the estimate, the replay buffer saved beside it (it holds the demonstrations). Each policy runs the same
@@ -31,7 +32,7 @@ from diagnose_demo_guidance import PROBES, run_episode, summarise
 
 import surgical_envs  # noqa: F401  (registers the task ids)
 from sb3_dex.baselines import ALGORITHMS
-from sb3_dex.common.critics import preferred
+from sb3_dex.common.critics import preferred, q_values, smallest
 
 Policy = Callable[[dict[str, np.ndarray], np.ndarray], np.ndarray]
 
@@ -66,6 +67,25 @@ def policies(model: Any) -> dict[str, Policy]:
         "critic's choice": act(lambda state: preferred(model.critic, state, model.actor.mu(state), estimate(state))[0]),
         "deployed": lambda obs, expert_action: model.predict(obs, deterministic=True)[0],
     }
+
+
+def critic_summary(model: Any, rows: int = 2048) -> dict[str, dict[str, float]]:
+    """Per data source, the mean and lowest critic value of the stored actions (clipped double Q) and, with twin
+    critics, the mean gap between the two; replay rows are drawn (HER-relabelled) as the critic's minibatches are."""
+    np.random.seed(0)
+    sources = {
+        "demos": model._as_states(model.replay_buffer.demo_transitions(None, next_actions=False)),
+        "replay": model._as_states(model._sample_replay(1, rows)),
+    }
+    summary = {}
+    with th.no_grad():
+        for name, data in sources.items():
+            values = q_values(model.critic, data.observations, data.actions)
+            q = smallest(values)
+            summary[name] = {"mean Q": float(q.mean()), "min Q": float(q.min())}
+            if len(values) > 1:
+                summary[name]["mean |Q1 - Q2|"] = float((values[0] - values[1]).abs().mean())
+    return summary
 
 
 def main() -> None:
@@ -110,6 +130,8 @@ def main() -> None:
         summary = summarise([run_episode(env, seed, probe, policy, None) for seed in seeds], probe)
         print(f"{name:>16}: success {summary['success']:.2f}, phases {json.dumps(summary['phase_reach'])}", flush=True)
 
+    for name, figures in critic_summary(model).items():
+        print(f"critic on {name}: " + ", ".join(f"{key} {value:.2f}" for key, value in figures.items()))
     probed = policies(model)
     for name, policy in probed.items():
         report(name, policy)

@@ -39,3 +39,32 @@ def test_random_actions_pass_no_phase_of_a_pick(env_id):
 
     episode = run_episode(env, SEEDS[0], PROBES[env_id], random, None)
     assert not any(episode["phases"].values())
+
+
+def test_probe_runs_the_deployed_policy_and_reads_the_twin_critics_gap():
+    from probe_phases import critic_summary, policies
+
+    from sb3_dex.baselines import make_model
+
+    env = gym.make("PointPickPlace-v0")
+    model = make_model(
+        "prodex",
+        env,
+        n_demos=3,
+        demo_batch_size=16,
+        learning_starts=100,
+        batch_size=16,
+        buffer_size=2000,
+        seed=0,
+        policy_kwargs=dict(net_arch=[16]),
+        bc_kwargs=dict(pretrain_steps=5),
+        deploy_proposal=True,
+    )
+    model.learn(200)
+    obs, _ = env.reset(seed=0)
+    deployed = policies(model)["deployed"](obs, np.zeros(env.action_space.shape, np.float32))
+    np.testing.assert_array_equal(deployed, model.predict(obs, deterministic=True)[0])
+    summary = critic_summary(model, rows=64)
+    assert set(summary) == {"demos", "replay"}
+    for figures in summary.values():
+        assert figures["min Q"] <= figures["mean Q"] and figures["mean |Q1 - Q2|"] > 0
