@@ -43,23 +43,12 @@ def test_random_actions_pass_no_phase_of_a_pick(env_id):
 
 def test_probe_runs_the_deployed_policy_and_reads_the_twin_critics_gap():
     from probe_phases import critic_summary, policies
+    from small_models import small_dex
 
-    from sb3_dex.baselines import make_model
+    from sb3_dex import ProDEX
 
     env = gym.make("PointPickPlace-v0")
-    model = make_model(
-        "prodex",
-        env,
-        n_demos=3,
-        demo_batch_size=16,
-        learning_starts=100,
-        batch_size=16,
-        buffer_size=2000,
-        seed=0,
-        policy_kwargs=dict(net_arch=[16]),
-        bc_kwargs=dict(pretrain_steps=5),
-        deploy_proposal=True,
-    )
+    model = small_dex(env, ProDEX, n_demos=3, bc_kwargs=dict(net_arch=[32, 32], pretrain_steps=5), deploy_proposal=True)
     model.learn(200)
     obs, _ = env.reset(seed=0)
     deployed = policies(model)["deployed"](obs, np.zeros(env.action_space.shape, np.float32))

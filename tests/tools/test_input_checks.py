@@ -462,19 +462,21 @@ def test_benchmark_cli_refuses_bad_arguments_before_workers_start(tmp_path, monk
     assert message in capsys.readouterr().err
 
 
+@pytest.mark.parametrize(
+    "preset, extra, message",
+    [
+        ("table2", ["--n-demos", "10"], "--n-demos cannot be combined with --preset: table2 sets the demo counts itself"),
+        ("shard-a", ["--set", "k=3"], "--set k: not an argument of ddpgbc"),
+    ],
+)
 def test_benchmark_cli_refuses_demo_counts_beside_a_preset_and_set_values_unknown_to_its_methods(
-    tmp_path, monkeypatch, capsys
+    tmp_path, monkeypatch, capsys, preset, extra, message
 ):
     monkeypatch.setattr(benchmark_cli, "run_sweep", lambda *a, **k: pytest.fail("workers started"))
-    for extra, message in (
-        (["--n-demos", "10"], "--n-demos cannot be combined with --preset: table2 sets the demo counts itself"),
-        (["--set", "k=3"], "--set k: not an argument of ddpgbc"),
-    ):
-        preset = "table2" if extra[0] == "--n-demos" else "shard-a"
-        with pytest.raises(SystemExit) as exit_:
-            benchmark_cli.main(["run", "--preset", preset, *extra, "--results", str(tmp_path)])
-        assert exit_.value.code == 2
-        assert message in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_:
+        benchmark_cli.main(["run", "--preset", preset, *extra, "--results", str(tmp_path)])
+    assert exit_.value.code == 2
+    assert message in capsys.readouterr().err
 
 
 def test_benchmark_cli_lays_set_and_evaluation_options_over_a_preset(tmp_path, monkeypatch):
