@@ -33,6 +33,7 @@ from diagnose_demo_guidance import PROBES, run_episode, summarise
 import surgical_envs  # noqa: F401  (registers the task ids)
 from sb3_dex.baselines import ALGORITHMS
 from sb3_dex.common.critics import preferred, q_values, smallest
+from sb3_dex.prodex.prodex import ADVANTAGE_WEIGHT_CLIP
 
 Policy = Callable[[dict[str, np.ndarray], np.ndarray], np.ndarray]
 
@@ -70,8 +71,10 @@ def policies(model: Any) -> dict[str, Policy]:
 
 
 def critic_summary(model: Any, rows: int = 2048) -> dict[str, dict[str, float]]:
-    """Per data source, the mean and lowest critic value of the stored actions (clipped double Q) and, with twin
-    critics, the mean gap between the two; replay rows are drawn (HER-relabelled) as the critic's minibatches are."""
+    """Per data source, the mean and lowest critic value of the stored actions (clipped double Q), with twin critics
+    the mean gap between the two, and with an advantage-weighted actor (``advantage_temperature``) the spread of the
+    stored actions' advantages over the actor's and the mean of their regression weights and their share at the cap;
+    replay rows are drawn (HER-relabelled) as the critic's minibatches are."""
     np.random.seed(0)
     sources = {
         "demos": model._as_states(model.replay_buffer.demo_transitions(None, next_actions=False)),
@@ -85,6 +88,13 @@ def critic_summary(model: Any, rows: int = 2048) -> dict[str, dict[str, float]]:
             summary[name] = {"mean Q": float(q.mean()), "min Q": float(q.min())}
             if len(values) > 1:
                 summary[name]["mean |Q1 - Q2|"] = float((values[0] - values[1]).abs().mean())
+            if getattr(model, "advantage_temperature", 0):
+                weights, advantages = model.advantage_weights(
+                    data.observations, data.actions, model.actor.mu(data.observations)
+                )
+                summary[name]["advantage sd"] = float(advantages.std())
+                summary[name]["mean weight"] = float(weights.mean())
+                summary[name]["weight at cap"] = float((weights >= ADVANTAGE_WEIGHT_CLIP).float().mean())
     return summary
 
 

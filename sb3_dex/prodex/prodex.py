@@ -353,15 +353,20 @@ class ProDEX(DEX):
 
         def regression(actions_pi: th.Tensor) -> th.Tensor:
             with th.no_grad():
-                both = q_values(self.critic, states.repeat(2, 1), th.cat((stored, actions_pi.detach())))
-                stored_q, own_q = smallest(both).squeeze(-1).chunk(2)
-                advantages = stored_q - own_q
-                weights = (advantages / self.advantage_temperature).exp().clamp(max=ADVANTAGE_WEIGHT_CLIP)
+                weights, advantages = self.advantage_weights(states, stored, actions_pi.detach())
                 log.add(advantage_weight=weights.mean(), positive_advantage_rate=(advantages > 0).float().mean())
             loss = (weights * action_distance(actions_pi, stored)).mean()
             return loss if guidance is None else loss + guidance(actions_pi)
 
         return regression
+
+    def advantage_weights(self, states: th.Tensor, stored: th.Tensor, actions_pi: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """The regression weights ``w = min(exp((Q(s, a) - Q(s, π(s)))/λ), 20)`` of the stored actions ``a`` and their
+        advantages ``Q(s, a) - Q(s, π(s))`` (clipped double Q)."""
+        both = q_values(self.critic, states.repeat(2, 1), th.cat((stored, actions_pi)))
+        stored_q, own_q = smallest(both).squeeze(-1).chunk(2)
+        advantages = stored_q - own_q
+        return (advantages / self.advantage_temperature).exp().clamp(max=ADVANTAGE_WEIGHT_CLIP), advantages
 
     def _guidance(self, batch: Minibatch, log: TrainLog) -> ActorTerm | None:
         """Step 3: ``α·c·mean(w·d(π(s), π̂ᵉ(s)))`` with ``c = mean|Q(s, π(s))|`` (``scale_alpha``, else 1) and

@@ -41,14 +41,22 @@ def test_random_actions_pass_no_phase_of_a_pick(env_id):
     assert not any(episode["phases"].values())
 
 
-def test_probe_runs_the_deployed_policy_and_reads_the_twin_critics_gap():
+def test_probe_runs_the_deployed_policy_and_reads_the_twin_critics_gap_and_the_advantage_weights():
     from probe_phases import critic_summary, policies
     from small_models import small_dex
 
     from sb3_dex import ProDEX
 
     env = gym.make("PointPickPlace-v0")
-    model = small_dex(env, ProDEX, n_demos=3, bc_kwargs=dict(net_arch=[32, 32], pretrain_steps=5), deploy_proposal=True)
+    model = small_dex(
+        env,
+        ProDEX,
+        n_demos=3,
+        bc_kwargs=dict(net_arch=[32, 32], pretrain_steps=5),
+        deploy_proposal=True,
+        scale_alpha=False,
+        advantage_temperature=0.1,
+    )
     model.learn(200)
     obs, _ = env.reset(seed=0)
     deployed = policies(model)["deployed"](obs, np.zeros(env.action_space.shape, np.float32))
@@ -57,3 +65,4 @@ def test_probe_runs_the_deployed_policy_and_reads_the_twin_critics_gap():
     assert set(summary) == {"demos", "replay"}
     for figures in summary.values():
         assert figures["min Q"] <= figures["mean Q"] and figures["mean |Q1 - Q2|"] > 0
+        assert figures["advantage sd"] > 0 and 0 < figures["mean weight"] <= 20 and 0 <= figures["weight at cap"] <= 1
