@@ -230,19 +230,23 @@ class Claim:
 
     def acquire(self) -> bool:
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        for _ in range(2):
-            try:
-                # 0666 less the umask, as every other file of the results folder (os.open's default mode is 0777)
-                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666)
-            except FileExistsError:
-                if not self._stale():
-                    return False
-                self._remove()
-                continue
-            with os.fdopen(fd, "w") as handle:
-                handle.write(self.owner)
-            return True
-        return False
+        # the claim appears with its owner already in it (a hard link is created atomically, and fails if the claim
+        # exists): a runner killed while claiming leaves no empty claim that nobody could tell from a live one
+        draft = self.path.with_name(f".{self.path.name}.{os.getpid()}")
+        draft.write_text(self.owner)
+        try:
+            for _ in range(2):
+                try:
+                    os.link(draft, self.path)
+                except FileExistsError:
+                    if not self._stale():
+                        return False
+                    self._remove()
+                    continue
+                return True
+            return False
+        finally:
+            draft.unlink()
 
     def heartbeat(self) -> None:
         if self.path.exists():

@@ -194,6 +194,9 @@ def test_claims_are_exclusive_and_dead_owners_are_taken_over(tmp_path):
     cell = Cell("dex", "PointPickPlace-v0", 0)
     first, second = Claim(tmp_path, cell), Claim(tmp_path, cell)
     assert first.acquire() and not second.acquire()
+    # the claim holds its owner from the moment it exists (a killed claimant leaves no empty claim), and no draft
+    assert first.path.read_text() == first.owner
+    assert [path.name for path in first.path.parent.iterdir()] == [first.path.name]
     first.release()
     assert second.acquire()
     # a claim left by a process that no longer exists on this host is stale at once
