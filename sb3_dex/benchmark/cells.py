@@ -2,7 +2,7 @@
 
 A cell is the unit of work: it trains one model and writes one small JSON result file named after the cell, so a
 sweep is resumable (finished cells are skipped) and can be spread over processes, sessions and machines that
-share the results folder. Claim files (created atomically with ``O_EXCL``) keep two runners from working on the
+share the results folder. Claim files (created atomically, with their owner in them) keep two runners from working on the
 same cell at the same time.
 """
 
@@ -213,9 +213,11 @@ def is_done(results: Path, cell: Cell) -> bool:
 
 
 class Claim:
-    """An exclusive claim on a cell, as a file ``<results>/claims/<cell>.claim`` made with ``O_CREAT | O_EXCL``.
+    """An exclusive claim on a cell, as a file ``<results>/claims/<cell>.claim`` holding its owner ``host:pid``.
 
-    Works across machines that share the folder. A claim whose heartbeat is older than ``stale_after`` seconds
+    The claim is a hard link of a draft that already holds the owner: the link appears atomically and fails if the
+    claim exists, so a runner killed while claiming never leaves an empty claim that no runner could tell from a live
+    one. Works across machines that share the folder. A claim whose heartbeat is older than ``stale_after`` seconds
     (its runner died) may be taken over.
 
     :param results: the results folder
@@ -230,8 +232,6 @@ class Claim:
 
     def acquire(self) -> bool:
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        # the claim appears with its owner already in it (a hard link is created atomically, and fails if the claim
-        # exists): a runner killed while claiming leaves no empty claim that nobody could tell from a live one
         draft = self.path.with_name(f".{self.path.name}.{os.getpid()}")
         draft.write_text(self.owner)
         try:
