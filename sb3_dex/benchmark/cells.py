@@ -232,6 +232,7 @@ class Claim:
 
     def acquire(self) -> bool:
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._remove_dead_drafts()
         draft = self.path.with_name(f".{self.path.name}.{os.getpid()}")
         draft.write_text(self.owner)
         try:
@@ -267,10 +268,17 @@ class Claim:
             age = time.time() - self.path.stat().st_mtime
         except FileNotFoundError:
             return True
-        host, _, pid = owner.partition(":")
-        if host == socket.gethostname() and pid.isdigit() and not _alive(int(pid)):
-            return True
-        return age > self.stale_after
+        return _dead_here(owner) or age > self.stale_after
+
+    def _remove_dead_drafts(self) -> None:
+        """Drafts are named by their writer's pid and hold its owner; one is left only by a runner killed between
+        writing and linking it, and only a runner on the same host can tell that its writer is gone."""
+        for draft in self.path.parent.glob(f".{self.path.name}.*"):
+            try:
+                if _dead_here(draft.read_text()):
+                    draft.unlink()
+            except FileNotFoundError:
+                pass
 
     def _owned(self) -> bool:
         try:
@@ -283,6 +291,12 @@ class Claim:
             self.path.unlink()
         except FileNotFoundError:
             pass
+
+
+def _dead_here(owner: str) -> bool:
+    """Whether ``owner`` (``host:pid``) names a process of this host that no longer exists."""
+    host, _, pid = owner.partition(":")
+    return host == socket.gethostname() and pid.isdigit() and not _alive(int(pid))
 
 
 def _alive(pid: int) -> bool:

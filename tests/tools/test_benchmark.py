@@ -201,7 +201,16 @@ def test_claims_are_exclusive_and_dead_owners_are_taken_over(tmp_path):
     assert second.acquire()
     # a claim left by a process that no longer exists on this host is stale at once
     second.path.write_text(f"{os.uname().nodename}:999999")
+    third = Claim(tmp_path, cell)
+    assert third.acquire()
+    # a draft left by a claimant killed before linking it goes with the next claim; a live claimant's stays
+    third.release()
+    dead = third.path.with_name(f".{third.path.name}.999999")
+    dead.write_text(f"{os.uname().nodename}:999999")
+    live = third.path.with_name(f".{third.path.name}.1")
+    live.write_text(f"{os.uname().nodename}:1")
     assert Claim(tmp_path, cell).acquire()
+    assert not dead.exists() and live.exists()
 
 
 def test_eta_counts_the_whole_wall_time_of_a_resumed_cell():
