@@ -175,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     for name in ("run", "status"):
         cmd = sub.add_parser(name, help="run the cells that have no result yet" if name == "run" else "count cells done/left")
-        cmd.add_argument("--preset", choices=sorted(SWEEPS), help="a named sweep (Table I shards, table2, alpha, k)")
+        cmd.add_argument("--preset", choices=sorted(SWEEPS), help="a named sweep (Table I shards, table2, alpha, k, ProDEX)")
         cmd.add_argument("--algos", help="comma-separated algorithm presets, e.g. dex,ddpgbc,td3")
         cmd.add_argument("--tasks", help="psm, bipsm, ecm, all, or comma-separated env ids")
         cmd.add_argument("--seeds", help="e.g. 0-4 or 0,3")

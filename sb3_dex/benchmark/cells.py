@@ -138,6 +138,11 @@ PRODEX_AWR = {
     "deploy_proposal": True,
 }
 
+#: the same with a sharper advantage weighting (λ = 0.1) and the critic target clipped to the range of returns of
+#: rewards in {-1, 0} at γ = 0.99 (DEX's clip, [-500, 0], lets the twin critics' values sink below any return on
+#: GauzeRetrieve; docs/prodex.md): the best setting measured so far
+PRODEX_AWR_CLIP = {**PRODEX_AWR, "advantage_temperature": 0.1, "target_clip": [-100.0, 0.0]}
+
 #: named sweeps (``--preset``): (algos, tasks, seeds, extra make_cells keyword arguments)
 SWEEPS: dict[str, tuple[list[str], list[str], list[int], dict[str, Any]]] = {
     # Table I, in the order the results are published: (a), (b), (c), (d)
@@ -154,6 +159,7 @@ SWEEPS: dict[str, tuple[list[str], list[str], list[int], dict[str, Any]]] = {
     # sb3-dex's own method (docs/prodex.md), the bimanual tasks first
     "prodex": (["prodex"], BIPSM + PSM + ECM, [0, 1, 2], {}),
     "prodex-awr": (["prodex"], BIPSM + PSM + ECM, [0, 1, 2], {"overrides": [PRODEX_AWR]}),
+    "prodex-awr-clip": (["prodex"], BIPSM + PSM + ECM, [0, 1, 2], {"overrides": [PRODEX_AWR_CLIP]}),
 }
 
 
