@@ -126,22 +126,9 @@ DOMAIN_OF = {env_id: DOMAINS[info.domain] for env_id, info in TASKS.items()}
 CORE = ["dex", "ddpgbc", "td3_norm"]
 OTHERS = ["ddpg_norm", "sac_norm", "bc", "vinn", "col", "sqil", "awac", "amp", "dex_ac", "dex_ra", "dex_bc"]
 
-#: ProDEX's actor regressed onto the stored actions it values above its own (not along the critic's gradient), acting
-#: as the average of its weights, and deployed as the critics' choice between it and the averaged BC estimate: the
-#: setting that places the block on BiPegTransfer (docs/prodex.md), to be measured on every task
-PRODEX_AWR = {
-    "scale_alpha": False,
-    "advantage_temperature": 1.0,
-    "action_l2": 0.0,
-    "bc_kwargs": {"ema": 0.01},
-    "averaged_actor": True,
-    "deploy_proposal": True,
-}
-
-#: the same with a sharper advantage weighting (λ = 0.1) and the critic target clipped to the range of returns of
-#: rewards in {-1, 0} at γ = 0.99 (DEX's clip, [-500, 0], lets the twin critics' values sink below any return on
-#: GauzeRetrieve; docs/prodex.md): the best setting measured so far
-PRODEX_AWR_CLIP = {**PRODEX_AWR, "advantage_temperature": 0.1, "target_clip": [-100.0, 0.0]}
+#: ProDEX's defaults with the advantage weighting at λ = 1 and DEX's wider clip of the critic target, [-500, 0]: the
+#: first setting that placed the block on BiPegTransfer (docs/prodex.md), kept to compare the defaults against
+PRODEX_AWR = {"advantage_temperature": 1.0, "target_clip": [-500.0, 0.0]}
 
 #: named sweeps (``--preset``): (algos, tasks, seeds, extra make_cells keyword arguments)
 SWEEPS: dict[str, tuple[list[str], list[str], list[int], dict[str, Any]]] = {
@@ -159,7 +146,6 @@ SWEEPS: dict[str, tuple[list[str], list[str], list[int], dict[str, Any]]] = {
     # sb3-dex's own method (docs/prodex.md), the bimanual tasks first
     "prodex": (["prodex"], BIPSM + PSM + ECM, [0, 1, 2], {}),
     "prodex-awr": (["prodex"], BIPSM + PSM + ECM, [0, 1, 2], {"overrides": [PRODEX_AWR]}),
-    "prodex-awr-clip": (["prodex"], BIPSM + PSM + ECM, [0, 1, 2], {"overrides": [PRODEX_AWR_CLIP]}),
 }
 
 

@@ -34,31 +34,35 @@ ADVANTAGE_WEIGHT_CLIP = 20.0
 
 class ProDEX(DEX):
     """
-    ProDEX: DEX guided by a behaviour-cloned expert estimate that the actor starts from, with a guidance weight that
-    follows the critic's scale, and the estimate also an action proposal (sb3-dex's own method; ``docs/prodex.md``
-    has its results against DEX and how it was chosen).
+    ProDEX: DEX whose actor starts as, and is deployed beside, a behaviour-cloned expert estimate, learns by an
+    advantage-weighted regression, and takes the estimate as an action proposal that the critics may choose
+    (sb3-dex's own method; ``docs/prodex.md`` has its results against DEX and how each default was chosen).
 
     DEX's kNN estimate over a relabelled demo batch is poor where the agent goes on the bimanual tasks, while a BC
-    network of the same demos is a good policy there. ProDEX keeps DEX's update and changes:
+    network of the same demos is a good policy there. ProDEX keeps DEX's update and changes, by default:
 
     1. **the estimate**: a BC network (``expert_estimator="bc"``) trained on the demos with their own goals, before
-       learning (``bc_kwargs["pretrain_steps"]``, 10k) and one step per gradient step (it follows the normaliser);
-    2. **the start**: the actor and its target start as the pretrained BC network (``bc_init``); with
-       ``actor_warmup`` they stay it for the first env steps, while only the critic learns; with ``residual`` the
-       actor is that BC network, kept up to date, plus a learnt correction of at most ``residual`` per dimension;
-    3. **the guidance weight**: ``α·mean|Q(s, π(s))|`` instead of α (``scale_alpha``, TD3+BC's normalisation), so the
-       pull towards the estimate keeps its weight against Q as the returns grow;
+       learning (``bc_kwargs["pretrain_steps"]``, 10k) and one step per gradient step (it follows the normaliser),
+       used as the Polyak average of its weights (``bc_kwargs["ema"]``, 0.01);
+    2. **the start**: the actor and its target start as the pretrained BC network (``bc_init``);
+    3. **the actor loss**: DEX's ``-Q(s, π(s))`` is replaced by an advantage-weighted regression onto the replay
+       batch's stored actions that the critics value above the actor's own (``advantage_temperature`` λ = 0.1, CRR),
+       plus DEX's guidance ``α·d(π(s), π̂ᵉ(s))``, without the action penalty (``action_l2=0``);
     4. **proposals** (IBRL, Hu et al., 2023): explore around whichever of ``π(s)`` and ``π̂ᵉ(s)`` the critic values
        higher (``propose``), and bootstrap the target ``r + γ·max(Q'(s', π'(s')), Q'(s', π̂ᵉ(s'))) - α·d(π'(s'),
-       π̂ᵉ(s'))`` (``bootstrap_proposal``);
+       π̂ᵉ(s'))`` (``bootstrap_proposal``), clipped on sparse rewards to their returns' range ``[-1/(1-γ), 0]``
+       (DEX's reference clip is five times wider);
     5. **twin critics** (TD3's clipped double Q) for every value comparison and target, and **symmetric sampling**:
        half of every replay batch is demo transitions (``demo_ratio=0.5``), where DEX's share falls from 1 to about
-       5 % as the agent's data grows.
+       5 % as the agent's data grows;
+    6. **the deployed policy**: the critics' choice between the Polyak average of the actor's weights
+       (``averaged_actor``) and the BC estimate (``deploy_proposal``), for exploration, evaluation, ``predict()`` and
+       export; the policy holds its own copy of the BC network, so it needs no demos.
 
-    ``q_filter=True`` applies the guidance only where the critic values ``π̂ᵉ(s)`` above ``π(s)`` (off by default:
-    early on the critic prefers the actor's own action almost everywhere). With every addition off, one critic, the
-    kNN estimate and the proportional demo share it is DEX. Evaluation and ``predict()`` use the actor alone (with
-    ``averaged_actor`` its Polyak average): the deployed policy needs no demos.
+    Options that were measured and are off by default: ``scale_alpha`` (TD3+BC's guidance weight, with the critic's
+    ``-Q`` term, ``advantage_temperature=0``), ``q_filter``, ``actor_warmup``, ``residual`` and ``conservative``. With
+    every addition off, DEX's action penalty and target clip, one critic, the kNN estimate and the proportional demo
+    share it is DEX.
 
     :param policy: policy class or alias (``"MultiInputPolicy"`` for goal envs, ``"MlpPolicy"``)
     :param env: the environment (gymnasium id, env or VecEnv)
@@ -85,7 +89,8 @@ class ProDEX(DEX):
     :param propose: act with the critic's choice between ``π(s)`` and ``π̂ᵉ(s)`` (plus the exploration noise)
     :param bootstrap_proposal: bootstrap the critic target from ``π̂ᵉ(s')`` where the target critic values it higher
     :param q_filter: apply the actor's guidance term only where the critic values ``π̂ᵉ(s)`` above ``π(s)``
-    :param scale_alpha: weigh the actor's guidance term by ``α·mean|Q(s, π(s))|`` instead of α (TD3+BC's scale)
+    :param scale_alpha: weigh the actor's guidance term by ``α·mean|Q(s, π(s))|`` instead of α (TD3+BC's scale, which
+        balances the guidance against the critic's ``-Q`` term: needs ``advantage_temperature=0``)
     :param bc_init: start the actor (and its target) as the BC estimator once it is pretrained (needs
         ``expert_estimator="bc"``; the BC network takes the actor's hidden layers unless ``bc_kwargs`` name them)
     :param actor_warmup: env steps (counted from the start of training) during which the actor is not trained but
@@ -96,19 +101,21 @@ class ProDEX(DEX):
     :param conservative: weight β of a conservative critic term ``β·mean(Q(s, π(s)) - Q(s, a))`` over the replay batch
         (CQL's gap, Kumar et al., 2020, for a deterministic actor): the critic learns to value the actor's own actions no
         higher than the stored ones unless the returns say so (0: off)
-    :param advantage_temperature: 0: the actor ascends the critic, ``-Q(s, π(s))``; above 0: the temperature λ of an
-        advantage-weighted regression that replaces that term, ``mean(w·d(π(s), a))`` over the replay batch's stored
-        actions ``a`` with ``w = min(exp((Q(s, a) - Q(s, π(s)))/λ), 20)`` (CRR, Wang et al., 2020): the actor moves
-        only towards actions that were taken and that the critic values above its own, never along the critic's
-        gradient off the data (needs ``scale_alpha=False``; give it ``action_l2=0`` too: against the regression's
-        distances the action penalty shrinks every action, to about 6/7 of the estimate's with α = 5)
+    :param advantage_temperature: 0: the actor ascends the critic, ``-Q(s, π(s))``, as DEX's does; above 0 (0.1 by
+        default): the temperature λ of an advantage-weighted regression that replaces that term, ``mean(w·d(π(s), a))``
+        over the replay batch's stored actions ``a`` with ``w = min(exp((Q(s, a) - Q(s, π(s)))/λ), 20)`` (CRR, Wang et
+        al., 2020): the actor moves only towards actions that were taken and that the critic values above its own,
+        never along the critic's gradient off the data (needs ``scale_alpha=False``; keep ``action_l2=0`` with it:
+        against the regression's distances the action penalty shrinks every action, to about 6/7 of the estimate's
+        with α = 5)
     :param averaged_actor: explore, evaluate, predict and export with the actor's target network, the Polyak average
         (rate ``tau``) of its weights, instead of its latest weights: a network trained at this learning rate swings in
         skill from step to step, its weight average does not (needs sb3-dex's :class:`DEXPolicy`)
     :param deploy_proposal: evaluate, predict and export with the acting rule, the critics' choice between the actor's
         action and the BC estimate's; the policy holds a copy of the BC network (updated at every ``train()`` call), so
         the deployed policy still needs no demos (needs ``bc_init`` and sb3-dex's :class:`DEXPolicy`)
-    :param expert_estimator: ``"knn"`` (kNN-LWR, default), ``"bc"`` (DEX-BC) or an :class:`ExpertEstimator`
+    :param expert_estimator: ``"bc"`` (default, needed by ``bc_init``), ``"knn"`` (kNN-LWR, with ``bc_init=False``
+        and ``deploy_proposal=False``) or an :class:`ExpertEstimator`
     :param k: neighbours of the kNN estimator (paper: 5)
     :param knn_support: kNN support set: ``"batch"``, a fresh demo minibatch per gradient step (paper and reference),
         or ``"all"``, every demo transition (its original goals)
@@ -119,10 +126,12 @@ class ProDEX(DEX):
         model, so a reloaded model collects, or loads from the cache, the same episodes)
     :param demo_cache_dir: folder of the demo cache (default ``$SB3_DEX_CACHE_DIR`` or ``~/.cache/sb3_dex/demos``)
     :param trust_demo_file: allow pickle when reading SurRoL-style demo files (only for files you trust)
-    :param action_l2: weight of the actor's action penalty ``mean(π(s)²)`` (reference: 1)
-    :param target_clip: clip of the critic target: ``"auto"`` uses ``[-5/(1-γ), 0]`` when all rewards seen before the
+    :param action_l2: weight of the actor's action penalty ``mean(π(s)²)`` (DEX's reference: 1; 0 here, see
+        ``advantage_temperature``)
+    :param target_clip: clip of the critic target: ``"auto"`` uses ``[-1/(1-γ), 0]`` when all rewards seen before the
         first update (demos included) are sparse in {-1, 0}, and no clip otherwise; a ``(low, high)`` pair; or ``None``
-    :param bc_kwargs: options of the BC estimator (``net_arch``, ``learning_rate``, ``pretrain_steps``, ``online``, ``ema``)
+    :param bc_kwargs: options of the BC estimator (``net_arch``, ``learning_rate``, ``pretrain_steps``, ``online``,
+        ``ema``; ``ema`` defaults to 0.01 here, ``None`` uses the trained network itself)
     :param update_loop: ``"fast"``: every minibatch, demo batch and kNN estimate of a ``train()`` call drawn in one go,
         fused optimiser and target updates; ``"reference"``: one minibatch at a time with SB3's own calls, so that
         with α = 0 DEX is SB3's TD3 + HER bit for bit (see :mod:`sb3_dex.common.ddpg_family`)
@@ -142,6 +151,11 @@ class ProDEX(DEX):
     default_demo_ratio: ClassVar[float] = 0.5
     #: BC steps before learning: the BC baseline reaches 0.55 on BiPegTransfer-v0 after 10k
     default_bc_pretrain_steps: ClassVar[int] = 10_000
+    #: the BC estimate is the average of its network's weights, as the deployed actor is of the actor's
+    default_bc_ema: ClassVar[float] = 0.01
+    #: the critic target is clipped to the returns' range on sparse rewards: DEX's five-fold wider clip lets the twin
+    #: critics' values sink below any return (GauzeRetrieve, docs/prodex.md)
+    target_bound = 1.0
     policy: DEXPolicy
 
     def __init__(
@@ -169,14 +183,14 @@ class ProDEX(DEX):
         propose: bool = True,
         bootstrap_proposal: bool = True,
         q_filter: bool = False,
-        scale_alpha: bool = True,
+        scale_alpha: bool = False,
         bc_init: bool = True,
         actor_warmup: int = 0,
         residual: float = 0.0,
         conservative: float = 0.0,
-        advantage_temperature: float = 0.0,
-        averaged_actor: bool = False,
-        deploy_proposal: bool = False,
+        advantage_temperature: float = 0.1,
+        averaged_actor: bool = True,
+        deploy_proposal: bool = True,
         expert_estimator: str | ExpertEstimator = "bc",
         k: int = 5,
         knn_support: Literal["batch", "all"] = "batch",
@@ -186,7 +200,7 @@ class ProDEX(DEX):
         demo_seed: int | None = None,
         demo_cache_dir: str | None = None,
         trust_demo_file: bool = False,
-        action_l2: float = 1.0,
+        action_l2: float = 0.0,
         target_clip: TargetClip = "auto",
         bc_kwargs: dict[str, Any] | None = None,
         update_loop: UpdateLoop = "fast",
@@ -233,7 +247,7 @@ class ProDEX(DEX):
                 "against: give scale_alpha=False with it"
             )
         if expert_estimator == "bc":
-            bc_kwargs = {"pretrain_steps": self.default_bc_pretrain_steps, **(bc_kwargs or {})}
+            bc_kwargs = {"pretrain_steps": self.default_bc_pretrain_steps, "ema": self.default_bc_ema, **(bc_kwargs or {})}
         # the demo share is a setting of sb3-dex's demo buffers; another buffer class keeps its own sampling
         demo_buffer = isinstance(replay_buffer_class, type) and issubclass(
             replay_buffer_class, (DemoHerReplayBuffer, DemoReplayBuffer)

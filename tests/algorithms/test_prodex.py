@@ -32,7 +32,11 @@ ENV = "PointPickPlace-v0"
 AS_DEX = dict(
     propose=False,
     bootstrap_proposal=False,
-    scale_alpha=False,
+    advantage_temperature=0.0,
+    action_l2=1.0,
+    averaged_actor=False,
+    deploy_proposal=False,
+    target_clip=(-DEX.target_bound / (1 - 0.99), 0.0),
     bc_init=False,
     expert_estimator="knn",
     policy_kwargs=dict(net_arch=[32, 32], n_critics=1),
@@ -45,11 +49,15 @@ SMALL_BC = dict(net_arch=[32, 32], pretrain_steps=50)
 
 
 #: ProDEX with the kNN estimate as its proposal: the estimates of a train() call are drawn with its minibatches
-KNN = dict(expert_estimator="knn", bc_init=False)
+KNN = dict(expert_estimator="knn", bc_init=False, deploy_proposal=False)
 
 
-#: ProDEX whose actor regresses onto the stored actions by their advantage instead of ascending the critic
-AWR = dict(advantage_temperature=0.5, scale_alpha=False)
+#: ProDEX's advantage-weighted actor at another temperature than its default
+AWR = dict(advantage_temperature=0.5)
+
+
+#: ProDEX's first actor: it ascends the critic, with TD3+BC's scale of the guidance and DEX's action penalty
+CRITIC_ACTOR = dict(advantage_temperature=0.0, scale_alpha=True, action_l2=1.0)
 
 
 def _prodex(**kwargs) -> ProDEX:
@@ -80,13 +88,30 @@ def test_its_defaults_are_twin_critics_and_symmetric_sampling():
     assert model.replay_buffer._demo_share() == 0.5
 
 
+def test_its_defaults_are_the_best_measured_setting():
+    """The advantage-weighted actor without the action penalty, averaged and deployed beside the averaged BC
+    estimate, and the critic target clipped to the range of the sparse rewards' returns (DEX's is five times wider)."""
+    model = _prodex()
+    assert model.advantage_temperature == 0.1 and not model.scale_alpha and model.action_l2 == 0.0
+    assert model.policy.act_with_target and model.policy.choose_proposal and model.expert.ema == 0.01
+    model.learn(100)
+    dex = small_dex(gym.make(ENV), n_demos=3)
+    dex.learn(100)
+    assert model._critic_target_clip() == pytest.approx((-100.0, 0.0)) and dex._critic_target_clip() == pytest.approx(
+        (-500.0, 0.0)
+    )
+
+
 def test_the_zoo_file_gives_the_class_defaults_of_its_additions():
     zoo = yaml.safe_load(Path(__file__).resolve().parents[2].joinpath("zoo_hyperparams", "prodex.yml").read_text())
     defaults = {name: p.default for name, p in inspect.signature(ProDEX).parameters.items()}
     for task, settings in zoo.items():
         named = set(settings) & set(defaults) - {"policy", "n_demos", "buffer_size", "replay_buffer_class"}
         named -= {"replay_buffer_kwargs"}  # the zoo's string form of the buffer's settings
-        assert named >= {"alpha", "actor_warmup", "q_filter", "scale_alpha"}, task
+        named -= {"bc_kwargs"}  # the class fills in its BC defaults where its argument is None
+        assert settings["bc_kwargs"] == {"ema": ProDEX.default_bc_ema}, task
+        assert named >= {"alpha", "actor_warmup", "q_filter", "scale_alpha", "advantage_temperature", "action_l2"}, task
+        assert named >= {"averaged_actor", "deploy_proposal", "target_clip"}, task
         assert {name: settings[name] for name in named} == {name: defaults[name] for name in named}, task
 
 
@@ -133,7 +158,7 @@ def test_the_target_bootstraps_from_the_proposal_where_the_target_critic_prefers
 
 
 def test_the_guidance_counts_only_where_the_critic_prefers_the_estimate():
-    model = _trained(**KNN, q_filter=True, scale_alpha=False)
+    model = _trained(**KNN, q_filter=True, advantage_temperature=0.0)
     batch = model._draw_minibatches(1, 32)
     states, expert = batch.replay.observations, batch.expert
     actions_pi = model.actor.mu(states)
@@ -147,7 +172,7 @@ def test_the_guidance_counts_only_where_the_critic_prefers_the_estimate():
 
 
 def test_the_guidance_weight_is_alpha_times_the_critics_scale():
-    model = _trained(**KNN)
+    model = _trained(**KNN, **CRITIC_ACTOR)
     batch = model._draw_minibatches(1, 32)
     states, expert = batch.replay.observations, batch.expert
     actions_pi = model.actor.mu(states).detach().requires_grad_()
@@ -166,7 +191,7 @@ def test_the_guidance_weight_is_alpha_times_the_critics_scale():
 
 
 def test_it_explores_around_the_action_the_critic_prefers():
-    model = _trained(**KNN)
+    model = _trained(**KNN, averaged_actor=False)
     with th.no_grad():
         states = model.policy.state({k: th.as_tensor(v) for k, v in model._last_obs.items()})
         own, proposal = model.actor.mu(states), model._proposal(states)
@@ -184,15 +209,16 @@ def test_it_explores_around_the_action_the_critic_prefers():
 
 def test_each_addition_changes_what_is_learnt():
     reference = _trained()
-    switched = [{"propose": False}, {"bootstrap_proposal": False}, {"scale_alpha": False}, {"bc_init": False}]
+    switched = [{"propose": False}, {"bootstrap_proposal": False}, {"averaged_actor": False}, {"action_l2": 1.0}]
     for change in [
         *switched,
+        {"advantage_temperature": 0.0},
+        CRITIC_ACTOR,
         {"q_filter": True},
         {"actor_warmup": 150},
         {"residual": 0.3},
         {"conservative": 1.0},
         AWR,
-        {"averaged_actor": True},
     ]:
         other = _trained(**change)
         pairs = zip(reference.policy.parameters(), other.policy.parameters(), strict=True)
@@ -212,7 +238,7 @@ def test_the_bc_proposal_learns_the_demos_with_their_own_goals():
 
 
 def test_the_actor_and_its_target_start_as_the_pretrained_bc_network():
-    model = _prodex()
+    model = _prodex(bc_kwargs={**SMALL_BC, "ema": None})
     model.learn(40)
     before = [p.clone() for p in model.expert.net.parameters()]
     model._pretrain_bc()
@@ -234,7 +260,7 @@ def test_with_an_averaged_bc_estimate_the_actor_starts_as_the_average():
 
 
 def test_during_the_warmup_the_actor_is_the_bc_estimator_and_only_the_critic_learns():
-    frozen_bc = {**SMALL_BC, "online": False}  # a BC estimate that stops at its pretraining: exact comparisons
+    frozen_bc = {**SMALL_BC, "online": False, "ema": None}  # the BC network as it stops at its pretraining
     warming = _prodex(actor_warmup=10_000, bc_kwargs=frozen_bc)
     warming.learn(300)
     for actor in (warming.actor.mu, warming.actor_target.mu):
@@ -247,7 +273,7 @@ def test_during_the_warmup_the_actor_is_the_bc_estimator_and_only_the_critic_lea
 
 
 def test_with_a_residual_the_actor_is_the_bc_estimator_plus_a_bounded_learnt_correction():
-    model = _prodex(residual=0.3)
+    model = _prodex(residual=0.3, bc_kwargs={**SMALL_BC, "ema": None})
     model.learn(40)
     model._pretrain_bc()
     states = model._demo_transitions().observations
@@ -282,7 +308,7 @@ def test_the_conservative_term_is_the_gap_between_the_actors_and_the_stored_acti
 
 
 def test_the_advantage_weighted_actor_regresses_onto_the_stored_actions_by_their_advantage():
-    model = _trained(**AWR)
+    model = _trained(**AWR, action_l2=1.0)
     batch = model._draw_minibatches(1, 16).step(0)
     batch.expert, batch.expert_next = model._estimate(batch)  # as the step makes the online BC estimate
     data, log = batch.replay, TrainLog()
@@ -302,7 +328,7 @@ def test_the_advantage_weighted_actor_regresses_onto_the_stored_actions_by_their
 
 @pytest.mark.parametrize("propose", [True, False])
 def test_the_averaged_actor_explores_predicts_and_exports_with_the_actors_target(propose):
-    model = _trained(averaged_actor=True, propose=propose)
+    model = _trained(deploy_proposal=False, propose=propose)
     obs = model._last_obs
     states = model.policy.state(model.policy.obs_to_tensor(obs)[0])
     with th.no_grad():
@@ -318,7 +344,7 @@ def test_the_averaged_actor_explores_predicts_and_exports_with_the_actors_target
 
 
 def test_the_deployed_proposal_is_the_critics_choice_with_a_copy_of_the_bc_estimate():
-    model = _trained(deploy_proposal=True, averaged_actor=True)
+    model = _trained()
     model._prepare_train()  # the copy is taken at the start of every train() call, before its BC steps
     pairs = zip(model.policy.proposer.parameters(), model.expert.policy.parameters(), strict=True)
     assert all(th.equal(a, b) for a, b in pairs)
@@ -353,7 +379,7 @@ def test_it_logs_how_often_the_proposals_win():
     values = model.logger.name_to_value
     for key in ("rollout/proposal_rate", "train/target_proposal_rate"):
         assert 0.0 <= values[key] <= 1.0, key
-    assert values["train/guidance_weight"] > 0
+    assert values["train/advantage_weight"] > 0
 
 
 def test_save_and_load_keep_its_settings_networks_and_buffer(tmp_path):
@@ -396,9 +422,10 @@ def test_it_is_registered_for_the_zoo_the_presets_and_the_benchmark():
     assert model.advantage_temperature == 1.0 and model.policy.act_with_target and model.policy.choose_proposal
 
 
-@pytest.mark.parametrize(("vectorize", "estimator"), [(False, {}), (False, KNN), (True, KNN)])
+@pytest.mark.parametrize(("vectorize", "estimator"), [(False, {}), (False, KNN), (True, {**KNN, **CRITIC_ACTOR})])
 def test_a_lockstep_group_of_one_is_the_run_alone(vectorize, estimator):
-    """The BC estimator trains within each step, so its runs go run by run; with the kNN estimate they vectorise."""
+    """The BC estimator trains within each step and the advantage-weighted actor has its own step, so their runs go
+    run by run; with the kNN estimate and the critic's actor they vectorise."""
     alone = _prodex(seed=2, **estimator)
     alone.learn(300)
     group = Lockstep.build(lambda index, seed: _prodex(seed=seed, **estimator), [2], vectorize=vectorize)
@@ -429,11 +456,11 @@ def test_a_lockstep_group_of_one_is_the_run_alone(vectorize, estimator):
         ({"conservative": -1.0}, ValueError),
         ({"conservative": float("nan")}, ValueError),
         ({"conservative": None}, TypeError),
-        ({"advantage_temperature": 1.0}, ValueError),
+        ({"scale_alpha": True}, ValueError),
         ({"advantage_temperature": -1.0, "scale_alpha": False}, ValueError),
         ({"advantage_temperature": "1", "scale_alpha": False}, TypeError),
         ({"averaged_actor": 1}, TypeError),
-        ({"deploy_proposal": True, **KNN}, ValueError),
+        ({"bc_init": False}, ValueError),
     ],
 )
 def test_bad_settings_are_refused_with_a_clear_error(kwargs, error):

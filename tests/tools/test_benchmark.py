@@ -21,7 +21,7 @@ from small_models import TINY
 from sb3_dex.benchmark import Cell, make_cells, parse_seeds, parse_tasks, preset_cells
 from sb3_dex.benchmark import train as train_module
 from sb3_dex.benchmark.__main__ import _parse_setting
-from sb3_dex.benchmark.cells import PRODEX_AWR, PRODEX_AWR_CLIP, Claim, preset_of, result_path
+from sb3_dex.benchmark.cells import PRODEX_AWR, Claim, preset_of, result_path
 from sb3_dex.benchmark.report import (
     against_reference_table,
     apart_from,
@@ -642,7 +642,6 @@ def test_report_lists_other_settings_apart_from_table_one_beside_its_runs_on_the
 
 def test_a_setting_that_a_preset_runs_is_named_by_the_preset():
     assert preset_of("prodex", PRODEX_AWR) == "prodex-awr"
-    assert preset_of("prodex", PRODEX_AWR_CLIP) == "prodex-awr-clip"
     assert preset_of("dex", PRODEX_AWR) is None and preset_of("prodex", {}) is None
     assert preset_of("prodex", {**PRODEX_AWR, "alpha": 1.0}) is None
 

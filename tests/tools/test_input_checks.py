@@ -513,18 +513,24 @@ def test_benchmark_cli_lays_set_and_evaluation_options_over_a_preset(tmp_path, m
 
 
 def test_a_preset_of_a_setting_runs_the_cells_its_set_options_ran(tmp_path, monkeypatch):
-    """``--preset prodex-awr-clip`` names the setting first run as ``prodex-awr`` with two ``--set`` options: the
-    same cells, so it resumes and reads their published results instead of training them again."""
+    """``--preset prodex`` runs ProDEX's defaults (cells that name no overrides, as ``--algos prodex`` does), and
+    ``--preset prodex-awr`` the setting that ``--set`` options on the defaults give: the same cells, so either resumes
+    and reads the published results instead of training them again."""
     ran: list = []
     monkeypatch.setattr(benchmark_cli, "run_sweep", lambda cells, results, **kwargs: ran.extend(cells) or [])
     select = ["--tasks", "all", "--seeds", "0-2", "--results", str(tmp_path)]
-    clip = ["--set", "advantage_temperature=0.1", "--set", "target_clip=[-100.0, 0.0]"]
-    assert benchmark_cli.main(["run", "--preset", "prodex-awr", *clip, *select]) == 0
-    by_set = [c.name for c in ran]
-    ran.clear()
-    assert benchmark_cli.main(["run", "--preset", "prodex-awr-clip", *select]) == 0
-    assert [c.name for c in ran] == by_set and len(by_set) == 30
-    assert all(name.endswith("_b13445") for name in by_set)
+
+    def names(*options: str) -> list[str]:
+        ran.clear()
+        assert benchmark_cli.main(["run", *options, *select]) == 0
+        return sorted(c.name for c in ran)
+
+    defaults = names("--preset", "prodex")
+    assert defaults == names("--algos", "prodex") and len(defaults) == 30
+    assert all(name.endswith("__100demos") for name in defaults)
+    awr = ["--set", "advantage_temperature=1.0", "--set", "target_clip=[-500.0, 0.0]"]
+    assert names("--preset", "prodex-awr") == names("--algos", "prodex", *awr)
+    assert all(cell.name.endswith("_b927d1") for cell in ran)
 
 
 def test_benchmark_cli_refuses_an_unwritable_results_folder(tmp_path, monkeypatch, capsys):
