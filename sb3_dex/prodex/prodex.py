@@ -60,7 +60,8 @@ class ProDEX(DEX):
        export; the policy holds its own copy of the BC network, so it needs no demos.
 
     Options that were measured and are off by default: ``scale_alpha`` (TD3+BC's guidance weight, with the critic's
-    ``-Q`` term, ``advantage_temperature=0``), ``q_filter``, ``actor_warmup``, ``residual`` and ``conservative``. With
+    ``-Q`` term, ``advantage_temperature=0``), ``actor_q_weight`` (that term beside the regression), ``q_filter``,
+    ``actor_warmup``, ``residual`` and ``conservative``. With
     every addition off, DEX's action penalty and target clip, one critic, the kNN estimate and the proportional demo
     share it is DEX.
 
@@ -108,6 +109,10 @@ class ProDEX(DEX):
         never along the critic's gradient off the data (needs ``scale_alpha=False``; keep ``action_l2=0`` with it:
         against the regression's distances the action penalty shrinks every action, to about 6/7 of the estimate's
         with α = 5)
+    :param actor_q_weight: weight β of the critic's term beside the advantage-weighted regression,
+        ``-β·mean Q(s, π(s)) / mean|Q(s, π(s))|`` (TD3+BC's scale-free form): the actor also follows the critic's
+        gradient off the data, as DEX's does, where stored actions alone do not teach it the task (0: off; needs
+        ``advantage_temperature`` above 0, which otherwise keeps the unscaled ``-Q`` term)
     :param averaged_actor: explore, evaluate, predict and export with the actor's target network, the Polyak average
         (rate ``tau``) of its weights, instead of its latest weights: a network trained at this learning rate swings in
         skill from step to step, its weight average does not (needs sb3-dex's :class:`DEXPolicy`)
@@ -189,6 +194,7 @@ class ProDEX(DEX):
         residual: float = 0.0,
         conservative: float = 0.0,
         advantage_temperature: float = 0.1,
+        actor_q_weight: float = 0.0,
         averaged_actor: bool = True,
         deploy_proposal: bool = True,
         expert_estimator: str | ExpertEstimator = "bc",
@@ -245,6 +251,12 @@ class ProDEX(DEX):
             raise ValueError(
                 "advantage_temperature replaces the actor's -Q(s, π(s)) term, which scale_alpha balances the guidance "
                 "against: give scale_alpha=False with it"
+            )
+        _check_number("actor_q_weight", actor_q_weight, "the weight of the critic's term")
+        if check_real("actor_q_weight", actor_q_weight, low=0) and not advantage_temperature:
+            raise ValueError(
+                "actor_q_weight adds the critic's term to the advantage-weighted actor; with advantage_temperature=0 the "
+                "actor loss already is -Q(s, π(s)): give advantage_temperature > 0 with it, or actor_q_weight=0"
             )
         if expert_estimator == "bc":
             bc_kwargs = {"pretrain_steps": self.default_bc_pretrain_steps, "ema": self.default_bc_ema, **(bc_kwargs or {})}
@@ -305,6 +317,7 @@ class ProDEX(DEX):
         self.residual = float(residual)
         self.conservative = float(conservative)
         self.advantage_temperature = float(advantage_temperature)
+        self.actor_q_weight = float(actor_q_weight)
         self.averaged_actor = bool(averaged_actor)
         self.deploy_proposal = bool(deploy_proposal)
         self._demo_support: Any = None
@@ -351,11 +364,17 @@ class ProDEX(DEX):
 
     def _actor_loss(self, states: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """With ``advantage_temperature`` the critic's ``-Q(s, π(s))`` leaves the actor loss: the advantage-weighted
-        regression of :meth:`_actor_term` takes its place."""
+        regression of :meth:`_actor_term` takes its place, beside ``-β·mean Q(s, π(s)) / mean|Q(s, π(s))|``
+        (``actor_q_weight`` β)."""
         if not self.advantage_temperature:
             return super()._actor_loss(states)
         actions_pi = self.actor.mu(states)
-        return self.action_l2 * actions_pi.pow(2).mean(), actions_pi
+        actor_loss = self.action_l2 * actions_pi.pow(2).mean()
+        if self.actor_q_weight:
+            q_pi = q_values(self.critic, states, actions_pi, first_only=True)[0]
+            # divided by its own scale, the critic's pull keeps its share against the regression as the values grow
+            actor_loss = actor_loss - self.actor_q_weight * q_pi.mean() / q_pi.abs().mean().detach().clamp(min=1e-6)
+        return actor_loss, actions_pi
 
     def _actor_term(self, batch: Minibatch, log: TrainLog) -> ActorTerm | None:
         """The guidance below, plus with ``advantage_temperature`` ``mean(w·d(π(s), a))`` at the replay batch's stored

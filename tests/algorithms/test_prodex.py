@@ -219,6 +219,7 @@ def test_each_addition_changes_what_is_learnt():
         {"residual": 0.3},
         {"conservative": 1.0},
         AWR,
+        {"actor_q_weight": 1.0},
     ]:
         other = _trained(**change)
         pairs = zip(reference.policy.parameters(), other.policy.parameters(), strict=True)
@@ -326,6 +327,22 @@ def test_the_advantage_weighted_actor_regresses_onto_the_stored_actions_by_their
     assert 0 < model.logger.name_to_value["train/advantage_weight"] <= 20
 
 
+def test_the_critics_term_beside_the_regression_is_minus_q_over_its_own_scale():
+    model = _trained(**AWR, actor_q_weight=2.0)
+    batch = model._draw_minibatches(1, 16).step(0)
+    batch.expert, batch.expert_next = model._estimate(batch)
+    states, term = batch.replay.observations, model._actor_term(batch, TrainLog())
+    with_q = model._guided_actor_loss(batch.replay, term)
+    model.actor_q_weight = 0.0
+    without_q = model._guided_actor_loss(batch.replay, term)
+    q_pi = q_values(model.critic, states, model.actor.mu(states), first_only=True)[0]
+    th.testing.assert_close(with_q - without_q, -2.0 * q_pi.mean() / q_pi.abs().mean())
+    model.actor_q_weight = 2.0
+    actor_params = list(model.actor.parameters())
+    gradient_with, gradient_without = (th.autograd.grad(loss, actor_params, retain_graph=True) for loss in (with_q, without_q))
+    assert any(not th.allclose(a, b) for a, b in zip(gradient_with, gradient_without, strict=True))
+
+
 @pytest.mark.parametrize("propose", [True, False])
 def test_the_averaged_actor_explores_predicts_and_exports_with_the_actors_target(propose):
     model = _trained(deploy_proposal=False, propose=propose)
@@ -387,6 +404,7 @@ def test_save_and_load_keep_its_settings_networks_and_buffer(tmp_path):
         q_filter=True,
         actor_warmup=100,
         residual=0.5,
+        actor_q_weight=0.5,
         bc_kwargs={**SMALL_BC, "ema": 0.05},
         averaged_actor=True,
         deploy_proposal=True,
@@ -398,7 +416,8 @@ def test_save_and_load_keep_its_settings_networks_and_buffer(tmp_path):
     loaded.load_replay_buffer(tmp_path / "buffer.pkl")
     switches = ("propose", "bootstrap_proposal", "q_filter", "bc_init")
     assert all(getattr(loaded, name) for name in switches) and loaded.actor_warmup == 100 and loaded.residual == 0.5
-    assert loaded.advantage_temperature == 0.5 and not loaded.scale_alpha and loaded.policy.act_with_target
+    assert loaded.advantage_temperature == 0.5 and loaded.actor_q_weight == 0.5 and not loaded.scale_alpha
+    assert loaded.policy.act_with_target
     assert loaded.deploy_proposal and loaded.policy.choose_proposal
     assert loaded.replay_buffer.demo_ratio == 0.5 and len(loaded.critic.q_networks) == 2
     pairs = zip(model.expert.parameters(), loaded.expert.parameters(), strict=True)
@@ -459,12 +478,17 @@ def test_a_lockstep_group_of_one_is_the_run_alone(vectorize, estimator):
         ({"scale_alpha": True}, ValueError),
         ({"advantage_temperature": -1.0, "scale_alpha": False}, ValueError),
         ({"advantage_temperature": "1", "scale_alpha": False}, TypeError),
+        ({"actor_q_weight": -1.0}, ValueError),
+        ({"actor_q_weight": float("inf")}, ValueError),
+        ({"actor_q_weight": "1"}, TypeError),
+        ({"actor_q_weight": 1.0, **CRITIC_ACTOR}, ValueError),
         ({"averaged_actor": 1}, TypeError),
         ({"bc_init": False}, ValueError),
     ],
 )
 def test_bad_settings_are_refused_with_a_clear_error(kwargs, error):
     with pytest.raises(
-        error, match=r"propose|q_filter|demo_ratio|bc_init|actor_warmup|residual|conservative|advantage|averaged|deploy"
+        error,
+        match=r"propose|q_filter|demo_ratio|bc_init|actor_warmup|residual|conservative|advantage|averaged|deploy|actor_q",
     ):
         _prodex(**kwargs)
