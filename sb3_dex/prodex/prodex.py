@@ -61,9 +61,8 @@ class ProDEX(DEX):
 
     Options that were measured and are off by default: ``scale_alpha`` (TD3+BC's guidance weight, with the critic's
     ``-Q`` term, ``advantage_temperature=0``), ``actor_q_weight`` (that term beside the regression), ``q_filter``,
-    ``actor_warmup``, ``residual`` and ``conservative``. With
-    every addition off, DEX's action penalty and target clip, one critic, the kNN estimate and the proportional demo
-    share it is DEX.
+    ``actor_warmup``, ``residual`` and ``conservative``. With every addition off, DEX's action penalty and target clip,
+    one critic, the kNN estimate and the proportional demo share it is DEX.
 
     :param policy: policy class or alias (``"MultiInputPolicy"`` for goal envs, ``"MlpPolicy"``)
     :param env: the environment (gymnasium id, env or VecEnv)
@@ -111,7 +110,7 @@ class ProDEX(DEX):
         with α = 5)
     :param actor_q_weight: weight β of the critic's term beside the advantage-weighted regression,
         ``-β·mean Q(s, π(s)) / mean|Q(s, π(s))|`` (TD3+BC's scale-free form): the actor also follows the critic's
-        gradient off the data, as DEX's does, where stored actions alone do not teach it the task (0: off; needs
+        gradient off the data, as DEX's does (0: off, as measured best on GauzeRetrieve, docs/prodex.md; needs
         ``advantage_temperature`` above 0, which otherwise keeps the unscaled ``-Q`` term)
     :param averaged_actor: explore, evaluate, predict and export with the actor's target network, the Polyak average
         (rate ``tau``) of its weights, instead of its latest weights: a network trained at this learning rate swings in
