@@ -1,15 +1,18 @@
 """Where demo-guided learning fails: DEX's expert estimate and the task phases along the agent's own episodes.
 
-Trains DEX with the paper's settings (or ProDEX, ``--algo prodex``, docs/prodex.md) on one task and, every
-``--every`` env steps, runs ``--episodes`` deterministic episodes of a separate env. At every step of them it records
+Trains DEX with the paper's settings (or ProDEX, ``--algo prodex``, docs/prodex.md, or the DDPGBC baseline,
+``--algo ddpgbc``) on one task and, every ``--every`` env steps, runs ``--episodes`` deterministic episodes of a
+separate env. At every step of them it records
 
 * the agent's action a = π(s) and the scripted expert's action e at the same env state (the expert is queried once
   per step on the agent's trajectory, as demo collection queries it, so its waypoint plan advances only when the
   agent's arms meet the expert's own completion tolerances),
 * DEX's expert estimate ê = π̂ᵉ(s) as training computes it: kNN-LWR (k = ``model.k``) over a fresh support set of
   ``demo_batch_size`` HER-relabelled demo transitions in the model's normalised state space, and ê_all over every
-  demo transition with its original goal,
-* the distances d(ê, e), d(a, e), d(ê_all, e) and d(a, ê), with d(x, y) = ‖x - y‖² / dim_a,
+  demo transition with its original goal (a model without an estimator of its own, DDPGBC, gets DEX's: k = 5),
+* the BC estimate ê_bc: the package's BC estimator (3×256) fitted anew at each evaluation, in the normaliser of the
+  moment, for ``BC_STEPS`` minibatches on every demo transition with its original goal (ProDEX's pretraining),
+* the distances d(ê, e), d(a, e), d(ê_all, e), d(ê_bc, e) and d(a, ê), with d(x, y) = ‖x - y‖² / dim_a,
 * the task phases reached (which arm holds the object, the weld, the goal), the expert's waypoint index and the
   distance of the achieved goal to the goal.
 
@@ -44,8 +47,9 @@ import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
 import sb3_dex
+from sb3_dex.baselines.ddpgbc import DDPGBC
 from sb3_dex.demos.collect import find_expert
-from sb3_dex.estimators import action_distance
+from sb3_dex.estimators import BCExpert, KNNExpert, action_distance
 
 #: demo cache shared with the benchmark (results/table1)
 DEMO_CACHE = "results/table1/demos"
@@ -53,11 +57,14 @@ DEMO_CACHE = "results/table1/demos"
 TRAINING_NOISE = 0.1
 #: scripted-expert episodes (clean and noisy) measured after training
 EXPERT_EPISODES = 5
+#: minibatches (of 128) that fit the BC estimate at each evaluation: ProDEX's pretraining of its BC estimator
+BC_STEPS = 10_000
 #: the distances recorded per step: name -> (first, second) of the per-step actions
 DISTANCES = {
     "estimate_vs_expert": ("estimate", "expert"),
     "agent_vs_expert": ("agent", "expert"),
     "estimate_all_vs_expert": ("estimate_all", "expert"),
+    "estimate_bc_vs_expert": ("estimate_bc", "expert"),
     "agent_vs_estimate": ("agent", "estimate"),
 }
 
@@ -109,6 +116,9 @@ def _bi_peg_transfer(env: Any, info: dict[str, Any]) -> Phases:
     }
 
 
+#: the demo-learning methods the script trains
+ALGORITHMS = {"dex": sb3_dex.DEX, "prodex": sb3_dex.ProDEX, "ddpgbc": DDPGBC}
+
 PROBES = {
     "NeedlePick-v0": Probe(("grasp", "lift", "at_goal"), _pick),
     "GauzeRetrieve-v0": Probe(("grasp", "lift", "at_goal"), _pick),
@@ -130,19 +140,24 @@ def preserved_random_state() -> Iterator[None]:
 
 
 class Estimator:
-    """DEX's expert estimate at single observations, computed as its training computes it.
+    """The expert estimates at single observations, in the model's normalised state space as it is now.
 
     Built from the model as it is now (its normaliser moves during training): the full support holds every demo
     transition with its original goal; the batch support is drawn anew for each query, as each gradient step draws
-    its own demo minibatch.
+    its own demo minibatch. The estimator is the model's own (DEX's kNN-LWR, ProDEX's BC network), or DEX's kNN-LWR
+    for a model that has none (DDPGBC); the BC estimate is fitted to the full support.
 
-    :param model: the DEX model
+    :param model: a model that learns from demos (DEX, ProDEX, DDPGBC)
+    :param bc_steps: minibatches that fit the BC estimate
     """
 
-    def __init__(self, model: sb3_dex.DEX):
+    def __init__(self, model: Any, bc_steps: int = BC_STEPS):
         self.model = model
+        own = getattr(model, "expert", None)
+        self.expert = KNNExpert() if own is None else own
         transitions = model.replay_buffer.demo_transitions(env=model._vec_normalize_env)
         self.all_support = model._as_states(transitions)
+        self.bc = fit_bc(self.all_support.observations, self.all_support.actions, bc_steps)
 
     def state(self, obs: dict[str, np.ndarray]) -> th.Tensor:
         tensor, _ = self.model.policy.obs_to_tensor(obs)
@@ -152,11 +167,24 @@ class Estimator:
     def batch(self, state: th.Tensor) -> th.Tensor:
         demo = self.model._sample_demos(1, self.model.demo_batch_size, next_actions=True)
         with th.no_grad():
-            return self.model.expert.estimate(state, demo.observations, demo.actions)[0]
+            return self.expert.estimate(state, demo.observations, demo.actions)[0]
 
     def full(self, state: th.Tensor) -> th.Tensor:
         with th.no_grad():
-            return self.model.expert.estimate(state, self.all_support.observations, self.all_support.actions)[0]
+            return self.expert.estimate(state, self.all_support.observations, self.all_support.actions)[0]
+
+    def cloned(self, state: th.Tensor) -> th.Tensor:
+        with th.no_grad():
+            return self.bc.estimate(state)[0]
+
+
+def fit_bc(states: th.Tensor, actions: th.Tensor, steps: int, batch_size: int = 128) -> BCExpert:
+    """The package's BC estimator fitted by ``steps`` minibatch updates on ``(states, actions)``."""
+    bc = BCExpert(states.shape[-1], actions.shape[-1]).to(states.device)
+    for _ in range(steps):
+        rows = th.randint(len(states), (batch_size,), device=states.device)
+        bc.train_step(states[rows], actions[rows])
+    return bc
 
 
 def run_episode(
@@ -189,6 +217,7 @@ def run_episode(
                 "expert": th.as_tensor(expert_action),
                 "estimate": estimator.batch(state),
                 "estimate_all": estimator.full(state),
+                "estimate_bc": estimator.cloned(state),
             }
             for name, (first, second) in DISTANCES.items():
                 record[name] = float(action_distance(actions[first], actions[second]))
@@ -275,7 +304,7 @@ class Diagnosis(BaseCallback):
         return summarise(episodes, self.probe)
 
 
-def agent_policy(model: sb3_dex.DEX) -> Callable[[dict[str, np.ndarray], np.ndarray], np.ndarray]:
+def agent_policy(model: Any) -> Callable[[dict[str, np.ndarray], np.ndarray], np.ndarray]:
     """The agent's deterministic action (the benchmark's evaluation)."""
     return lambda obs, expert_action: model.predict(obs, deterministic=True)[0]
 
@@ -335,7 +364,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", required=True, choices=sorted(PROBES))
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--algo", choices=["dex", "prodex"], default="dex", help="DEX, or ProDEX (docs/prodex.md)")
+    parser.add_argument("--algo", choices=sorted(ALGORITHMS), default="dex", help="DEX, ProDEX or DDPGBC")
     parser.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE", help="a constructor argument (a Python literal)"
     )
@@ -353,7 +382,7 @@ def main() -> None:
     eval_seed = 1_000_000 + 1000 * args.seed
     started = time.time()
     env, eval_env = gym.make(args.env), gym.make(args.env)
-    algorithm = {"dex": sb3_dex.DEX, "prodex": sb3_dex.ProDEX}[args.algo]
+    algorithm = ALGORITHMS[args.algo]
     settings = {key: ast.literal_eval(value) for key, _, value in (item.partition("=") for item in args.set)}
     model = algorithm("MultiInputPolicy", env, seed=args.seed, demo_cache_dir=DEMO_CACHE, device="cpu", **settings)
     result: dict[str, Any] = {
@@ -365,8 +394,7 @@ def main() -> None:
         "episodes": args.episodes,
         "eval_seed": eval_seed,
         "settings": {
-            "alpha": model.alpha,
-            "k": model.k,
+            **{name: getattr(model, name) for name in ("alpha", "k", "bc_weight") if hasattr(model, name)},
             "demo_batch_size": model.demo_batch_size,
             "n_demos": 100,
             **settings,

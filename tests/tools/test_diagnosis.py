@@ -10,6 +10,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch as th
 
 import surgical_envs  # noqa: F401  (registers the task ids)
 
@@ -66,3 +67,29 @@ def test_probe_runs_the_deployed_policy_and_reads_the_twin_critics_gap_and_the_a
     for figures in summary.values():
         assert figures["min Q"] <= figures["mean Q"] and figures["mean |Q1 - Q2|"] > 0
         assert figures["advantage sd"] > 0 and 0 < figures["mean weight"] <= 20 and 0 <= figures["weight at cap"] <= 1
+
+
+def test_a_model_without_its_own_estimator_is_measured_with_dex_knn_and_a_bc_fit_to_the_demos():
+    from diagnose_demo_guidance import ALGORITHMS, Estimator, preserved_random_state
+    from small_models import FAST
+
+    from sb3_dex import KNNExpert
+    from sb3_dex.estimators import action_distance
+
+    env = gym.make("NeedlePick-v0")
+    model = ALGORITHMS["ddpgbc"]("MultiInputPolicy", env, n_demos=2, seed=0, policy_kwargs=dict(net_arch=[32]), **FAST)
+    model.learn(60)
+    with preserved_random_state():
+        unfitted, fitted = Estimator(model, bc_steps=0), Estimator(model, bc_steps=300)
+    assert isinstance(fitted.expert, KNNExpert) and fitted.expert.k == 5
+    support = fitted.all_support
+
+    def bc_error(estimator):
+        with th.no_grad():
+            return float(action_distance(estimator.bc.estimate(support.observations), support.actions).mean())
+
+    assert bc_error(fitted) < 0.5 * bc_error(unfitted)
+    episode = run_episode(env, SEEDS[0], PROBES["NeedlePick-v0"], lambda obs, expert: expert, fitted)
+    first = episode["steps"][0]
+    assert first["estimate_bc_vs_expert"] >= 0 and first["estimate_vs_expert"] >= 0
+    assert first["agent_vs_expert"] == 0  # the expert drives the episode
