@@ -328,6 +328,7 @@ def plot(result: dict[str, Any], path: Path) -> None:
 
     evaluations = result["evaluations"]
     steps = [ev["timesteps"] for ev in evaluations]
+    run = f"{result['env']}, {ALGORITHMS[result['algo']].__name__}"
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4))
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for name in DISTANCES:
@@ -335,7 +336,7 @@ def plot(result: dict[str, Any], path: Path) -> None:
     # the estimator's error where the demos are, the reference for its error where the agent goes
     own = result["expert"]["distance"]["estimate_vs_expert"]
     left.axhline(own, linestyle="--", color=colours[0], label="estimate vs expert, expert's episodes")
-    left.set(xlabel="env steps", ylabel="d = ‖x − y‖² / dim_a", title=f"{result['env']}: action distances")
+    left.set(xlabel="env steps", ylabel="d = ‖x − y‖² / dim_a", title=f"{run}: action distances")
     left.legend(fontsize=8)
     names = result["phases"]
     for i, name in enumerate([*names, "success"]):
@@ -351,7 +352,7 @@ def plot(result: dict[str, Any], path: Path) -> None:
         xlabel="env steps (★ expert, × noisy expert)",
         ylabel="fraction of episodes",
         ylim=(-0.05, 1.05),
-        title=f"{result['env']}: phases reached",
+        title=f"{run}: phases reached",
     )
     right.legend(fontsize=8)
     fig.tight_layout()
